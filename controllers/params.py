@@ -1,0 +1,143 @@
+"""Frozen, validated parameter records (SI units). Defaults are the paper's Table I."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+DT_S = 0.1
+HORIZON = 30
+FEET_TO_M = 0.3048
+
+
+def _check_positive(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{owner}.{name} must be a finite positive number, got {value!r}")
+
+
+def _check_finite(owner: str, **values: float) -> None:
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Third-order longitudinal model (eq. 2-3): actuation lag rho_s, sample time dt_s, horizon."""
+
+    rho_s: float = 0.45
+    dt_s: float = DT_S
+    horizon: int = HORIZON
+
+    def __post_init__(self) -> None:
+        _check_positive("VehicleParams", rho_s=self.rho_s, dt_s=self.dt_s)
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"VehicleParams.horizon must be a positive int, got {self.horizon!r}")
+
+
+@dataclass(frozen=True)
+class AVParams:
+    """The AV's constant-time-headway policy and bounds (eq. 8-9, eq. 20, Table I).
+
+    ``v_max_mps`` is max(v_PV) for the scenario; ``None`` means "take it from the PV preview".
+    ``input_weight`` is a small regularization on u_AV^2 (not in the paper) that makes the
+    egoistic cost strictly convex; ``soft_bound_weight`` prices violations of the state bounds
+    (exact l1 penalty), so that every QP stays feasible when the PV brakes harder than the AV can.
+    """
+
+    standstill_gap_m: float = 5.0
+    tau_r_s: float = 1.2
+    gap_min_m: float = 5.0
+    gap_max_m: float = 45.0
+    accel_min_mps2: float = -3.0
+    accel_max_mps2: float = 3.0
+    input_min_mps2: float = -4.0
+    input_max_mps2: float = 4.0
+    v_max_mps: float | None = None
+    input_weight: float = 1e-3
+    soft_bound_weight: float = 1e4
+
+    def __post_init__(self) -> None:
+        _check_positive(
+            "AVParams", tau_r_s=self.tau_r_s, input_weight=self.input_weight,
+            soft_bound_weight=self.soft_bound_weight,
+        )
+        _check_finite("AVParams", standstill_gap_m=self.standstill_gap_m)
+        for lo, hi in (("gap_min_m", "gap_max_m"), ("accel_min_mps2", "accel_max_mps2"),
+                       ("input_min_mps2", "input_max_mps2")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise ValueError(f"AVParams.{lo} must be below AVParams.{hi}")
+        if self.v_max_mps is not None:
+            _check_positive("AVParams", v_max_mps=self.v_max_mps)
+
+
+@dataclass(frozen=True)
+class HumanWeights:
+    """Positive weights of the human's four cost features (eq. 15-18). Scale is meaningful."""
+
+    acceleration: float
+    desired_speed: float
+    relative_speed: float
+    relative_distance: float
+
+    def __post_init__(self) -> None:
+        _check_positive("HumanWeights", **self.as_dict())
+
+    def as_dict(self) -> dict[str, float]:
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
+
+    def as_array(self) -> np.ndarray:
+        return np.array([self.acceleration, self.desired_speed, self.relative_speed,
+                         self.relative_distance], dtype=float)
+
+    @classmethod
+    def from_array(cls, values: np.ndarray) -> HumanWeights:
+        a, ds, rs, rd = (float(x) for x in np.asarray(values, dtype=float).reshape(4))
+        return cls(acceleration=a, desired_speed=ds, relative_speed=rs, relative_distance=rd)
+
+
+# Documented default human (used when no IRL fit is available): the weights of DESIGN.md's
+# example, a 1.0 s minimum time headway and the paper's 5 m standstill gap.
+DEFAULT_HUMAN_WEIGHTS = HumanWeights(
+    acceleration=1.0, desired_speed=0.05, relative_speed=0.5, relative_distance=0.3
+)
+DEFAULT_TAU_H_S = 1.0
+
+
+@dataclass(frozen=True)
+class HumanParams:
+    """The human's planning problem (eq. 19): weights, time headway tau_H, standstill gap d_s,
+    and the speed bounds v_min <= v_H <= v_max with v_max the speed limit v_L."""
+
+    weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
+    tau_h_s: float = DEFAULT_TAU_H_S
+    standstill_gap_m: float = 5.0
+    speed_limit_mps: float = 30.0
+    v_min_mps: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.weights, HumanWeights):
+            raise ValueError("HumanParams.weights must be a HumanWeights record")
+        _check_positive("HumanParams", tau_h_s=self.tau_h_s, speed_limit_mps=self.speed_limit_mps)
+        _check_finite("HumanParams", standstill_gap_m=self.standstill_gap_m,
+                      v_min_mps=self.v_min_mps)
+        if not self.v_min_mps < self.speed_limit_mps:
+            raise ValueError("HumanParams.v_min_mps must be below speed_limit_mps")
+
+
+@dataclass(frozen=True)
+class IDMParams:
+    """Intelligent driver model (eq. 21, Table I)."""
+
+    max_accel_mps2: float = 2.0
+    comfort_decel_mps2: float = 2.0
+    standstill_gap_m: float = 3.0
+    time_headway_s: float = 1.0
+    delta: float = 4.0
+    desired_speed_mps: float = 30.0
+
+    def __post_init__(self) -> None:
+        _check_positive("IDMParams", **{k: float(v) for k, v in asdict(self).items()})

@@ -1,0 +1,26 @@
+"""Errors that the CLI turns into a clear message and a non-zero exit (no traceback)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class SocialAVError(Exception):
+    """A user-facing error: the message says what is wrong and, where there is one, with which file."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, path: Path | str | None = None) -> None:
+        self.path = None if path is None else Path(path)
+        self.detail = message
+        super().__init__(f"{self.path}: {message}" if self.path is not None else message)
+
+
+class InputError(SocialAVError):
+    """Bad input data: a malformed, truncated, empty or inconsistent file."""
+
+
+class NotYetError(SocialAVError):
+    """A command that exists in the CLI but whose implementation has not landed yet."""
+
+    exit_code = 3
