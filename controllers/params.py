@@ -57,8 +57,8 @@ class AVParams:
     input_min_mps2: float = -4.0
     input_max_mps2: float = 4.0
     v_max_mps: float | None = None
-    input_weight: float = 1e-3
-    soft_bound_weight: float = 1e4
+    input_weight: float = 1e-2
+    soft_bound_weight: float = 1e3
 
     def __post_init__(self) -> None:
         _check_positive(

@@ -1,0 +1,1 @@
+"""Pure numerics: vehicle model, human planner, AV controllers, IDM, closed loop, metrics."""

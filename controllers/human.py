@@ -1,0 +1,195 @@
+"""The human driver's planner: the IRL-cost MPC of eq. 19 as a convex QP.
+
+    min_u  sum_{k=1..N} w_a f_a + w_ds f_ds + w_rs f_rs + w_rd f_rd      (features.py)
+    s.t.   x_H[k+1] = A x_H[k] + B u[k] + D v_AV[k]                      (model.py)
+           d_H[k] >= d_s,  v_min <= v_H[k] <= v_max,  k = 1..N
+
+The |.| of f_rd is exact through a slack s >= |r_rd|. The problem is condensed onto
+z = [u (N), s (N)]: P and A are fixed, q and the bounds are affine in (x_H[0], v_AV), so the
+solver is set up once and re-solved each step with new vectors. The same data drive a raw OSQP
+backend (fast) and a cvxpy backend built once with Parameters (DPP).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cvxpy as cp
+import numpy as np
+
+from . import qp
+from .features import ABS_FEATURE, SQUARED, residual_matrix, residual_offsets
+from .model import LongitudinalModel
+from .params import HumanParams
+
+
+@dataclass(frozen=True)
+class HumanPlan:
+    """A best response: inputs u (N,), states (N+1, 3) with row 0 the current state."""
+
+    u: np.ndarray
+    states: np.ndarray
+    status: str
+    solve_time_s: float
+    iterations: int
+    cost: float
+    kkt_residual: float = float("nan")
+
+
+@dataclass(frozen=True)
+class HumanQP:
+    """Condensed data of eq. 19 for one (model, params): fixed P, A and affine q, l, u.
+
+    Rows of A: [0, N) slack above r_rd, [N, 2N) slack above -r_rd, [2N, 3N) gap >= d_s,
+    [3N, 4N) v_min <= v <= v_max.
+    """
+
+    model: LongitudinalModel
+    params: HumanParams
+    P: np.ndarray = field(init=False, repr=False)
+    A: np.ndarray = field(init=False, repr=False)
+    R: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        n = self.model.horizon
+        e = residual_matrix(self.params.tau_h_s)
+        gam = [self.model.selector(c)[1] for c in range(3)]
+        # R[j] (N, N): d r_j / d u
+        r = np.stack([sum(e[j, c] * gam[c] for c in range(3)) for j in range(4)])
+        w = self.params.weights.as_array()
+        p = np.zeros((2 * n, 2 * n))
+        for j in np.flatnonzero(SQUARED):
+            p[:n, :n] += 2.0 * w[j] * r[j].T @ r[j]
+        eye = np.eye(n)
+        a = np.zeros((4 * n, 2 * n))
+        a[:n, :n] = -r[ABS_FEATURE]
+        a[:n, n:] = eye
+        a[n:2 * n, :n] = r[ABS_FEATURE]
+        a[n:2 * n, n:] = eye
+        a[2 * n:3 * n, :n] = gam[0]
+        a[3 * n:, :n] = gam[1]
+        for name, value in (("P", p), ("A", a), ("R", r)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    @property
+    def horizon(self) -> int:
+        return self.model.horizon
+
+    def free_response(self, x0: np.ndarray, lead_speed: np.ndarray) -> np.ndarray:
+        """States x_H[1..N] (N, 3) with u = 0, for v_P = lead_speed[0..N-1]."""
+        n = self.horizon
+        flat = self.model.Phi @ x0 + self.model.Lam @ lead_speed[:n]
+        return flat.reshape(n, 3)
+
+    def residual_constants(self, x0: np.ndarray, lead_speed: np.ndarray) -> np.ndarray:
+        """c (4, N): the residuals at u = 0; r_j = R[j] u + c[j]."""
+        p = self.params
+        free = self.free_response(x0, lead_speed)
+        off = residual_offsets(lead_speed[1:], p.speed_limit_mps, p.standstill_gap_m)
+        return (free @ residual_matrix(p.tau_h_s).T + off).T
+
+    def vectors(self, x0: np.ndarray, lead_speed: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """q, l, u for the human state x0 and the AV speeds lead_speed = v_AV[0..N] (N+1,)."""
+        n = self.horizon
+        p = self.params
+        w = p.weights.as_array()
+        c = self.residual_constants(x0, lead_speed)
+        q = np.zeros(2 * n)
+        for j in np.flatnonzero(SQUARED):
+            q[:n] += 2.0 * w[j] * self.R[j].T @ c[j]
+        q[n:] = w[ABS_FEATURE]
+        free = self.free_response(x0, lead_speed)
+        lo = np.empty(4 * n)
+        hi = np.full(4 * n, np.inf)
+        lo[:n] = c[ABS_FEATURE]
+        lo[n:2 * n] = -c[ABS_FEATURE]
+        lo[2 * n:3 * n] = p.standstill_gap_m - free[:, 0]
+        lo[3 * n:] = p.v_min_mps - free[:, 1]
+        hi[3 * n:] = p.speed_limit_mps - free[:, 1]
+        return q, lo, hi
+
+    def constant_cost(self, x0: np.ndarray, lead_speed: np.ndarray) -> float:
+        w = self.params.weights.as_array()
+        c = self.residual_constants(x0, lead_speed)
+        return float(sum(w[j] * c[j] @ c[j] for j in np.flatnonzero(SQUARED)))
+
+
+Backend = Literal["osqp", "cvxpy"]
+
+
+class HumanPlanner:
+    """The human's MPC (eq. 19), built once and re-solved each step.
+
+    ``plan(human_state, lead_speed)`` takes the human's state [d, v, a] and the speed of the
+    vehicle ahead over the horizon, v_AV[0..N] (N+1 values: v_AV[0] now, the rest the AV's
+    plan). ``backend="osqp"`` drives OSQP directly; ``"cvxpy"`` solves the same condensed
+    problem through cvxpy Parameters (DPP) with OSQP.
+    """
+
+    def __init__(self, params: HumanParams, model: LongitudinalModel | None = None,
+                 backend: Backend = "osqp") -> None:
+        if backend not in ("osqp", "cvxpy"):
+            raise ValueError(f"backend must be 'osqp' or 'cvxpy', got {backend!r}")
+        self.model = model if model is not None else LongitudinalModel()
+        self.params = params
+        self.qp = HumanQP(self.model, params)
+        self.backend = backend
+        n = self.model.horizon
+        q0, lo0, hi0 = self.qp.vectors(np.array([20.0, 10.0, 0.0]), np.full(n + 1, 10.0))
+        self._osqp = qp.make_solver(self.qp.P, q0, self.qp.A, lo0, hi0)
+        self._cvx_problem: cp.Problem | None = None
+        if backend == "cvxpy":
+            self._build_cvxpy()
+
+    def _build_cvxpy(self) -> None:
+        n = self.model.horizon
+        z = cp.Variable(2 * n)
+        self._q_par = cp.Parameter(2 * n)
+        self._lo_par = cp.Parameter(4 * n)
+        self._hi_par = cp.Parameter(2 * n)  # finite upper bounds only: the speed rows
+        p_half = np.linalg.cholesky(self.qp.P[:n, :n] + 1e-12 * np.eye(n)).T
+        a = self.qp.A
+        objective = cp.Minimize(0.5 * cp.sum_squares(p_half @ z[:n]) + self._q_par @ z)
+        constraints = [a @ z >= self._lo_par, a[3 * n:] @ z <= self._hi_par[n:]]
+        self._z = z
+        self._cvx_problem = cp.Problem(objective, constraints)
+
+    def plan(self, human_state: np.ndarray, lead_speed: np.ndarray) -> HumanPlan:
+        x0 = np.asarray(human_state, dtype=float).reshape(3)
+        n = self.model.horizon
+        lead = np.asarray(lead_speed, dtype=float)
+        if lead.shape != (n + 1,):
+            raise ValueError(f"lead_speed must have N+1 = {n + 1} values, got {lead.shape}")
+        # A plan's soft speed bound can dip a hair below zero; a vehicle ahead never reverses.
+        lead = np.maximum(lead, 0.0)
+        t0 = time.perf_counter()
+        q, lo, hi = self.qp.vectors(x0, lead)
+        if self.backend == "osqp":
+            self._osqp.update(q=q, l=lo, u=hi)
+            res = qp.solve(self._osqp)
+            z, y, status, iters = res.x, res.y, res.status, res.iterations
+        else:
+            assert self._cvx_problem is not None
+            self._q_par.value = q
+            self._lo_par.value = lo
+            self._hi_par.value = np.concatenate([np.zeros(n), hi[3 * n:]])
+            self._cvx_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7,
+                                    eps_rel=1e-7, polishing=True, max_iter=20000)
+            status = str(self._cvx_problem.status)
+            status = "solved" if status == "optimal" else status
+            z = np.asarray(self._z.value, dtype=float) if self._z.value is not None else \
+                np.full(2 * n, np.nan)
+            y = np.full(4 * n, np.nan)
+            iters = int(self._cvx_problem.solver_stats.num_iters or 0)
+        elapsed = time.perf_counter() - t0
+        u = z[:n]
+        states = self.model.predict(x0, u, lead[:n])
+        cost = float(0.5 * z @ self.qp.P @ z + q @ z + self.qp.constant_cost(x0, lead))
+        kkt = qp.kkt_residual(self.qp.P, q, self.qp.A, lo, hi, z, y) if np.all(
+            np.isfinite(y)) else float("nan")
+        return HumanPlan(u=u.copy(), states=states, status=status, solve_time_s=elapsed,
+                         iterations=iters, cost=cost, kkt_residual=kkt)

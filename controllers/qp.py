@@ -1,0 +1,140 @@
+"""Small helpers around raw OSQP: one place for settings, int32 CSC conversion, KKT residuals."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+OSQP_SETTINGS: dict[str, object] = {
+    "verbose": False,
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
+    "max_iter": 4000,
+    "polishing": True,
+    "polish_refine_iter": 5,
+    "warm_starting": True,
+    "adaptive_rho": True,
+}
+
+
+def csc32(matrix: np.ndarray | sp.spmatrix) -> sp.csc_matrix:
+    """CSC matrix with int32 indices (OSQP 1.x refuses int64)."""
+    m = sp.csc_matrix(matrix)
+    m.indices = m.indices.astype(np.int32)
+    m.indptr = m.indptr.astype(np.int32)
+    return m
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """Primal x, dual y (OSQP sign convention: y > 0 on an active upper bound), status."""
+
+    x: np.ndarray
+    y: np.ndarray
+    status: str
+    iterations: int
+    polished: bool
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "solved"
+
+
+def make_solver(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                **settings: object) -> osqp.OSQP:
+    """An OSQP instance set up once; re-solve with ``update(q=, l=, u=)``."""
+    solver = osqp.OSQP()
+    opts = dict(OSQP_SETTINGS)
+    opts.update(settings)
+    solver.setup(P=csc32(sp.triu(sp.csc_matrix(p))), q=q, A=csc32(a), l=lo, u=hi, **opts)
+    return solver
+
+
+def solve(solver: osqp.OSQP) -> QPResult:
+    res = solver.solve()
+    status = str(res.info.status).lower()
+    return QPResult(
+        x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),
+        status=status, iterations=int(res.info.iter), polished=int(res.info.status_polish) == 1,
+    )
+
+
+def kkt_residual(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                 x: np.ndarray, y: np.ndarray) -> float:
+    """Inf-norm of the KKT conditions of min 1/2 x'Px + q'x s.t. lo <= Ax <= hi.
+
+    Stationarity P x + q + A'y, primal violation, dual sign (y <= 0 only where the lower bound
+    can be active, y >= 0 only at the upper one) and complementarity y_i (Ax - bound)_i.
+    """
+    ax = a @ x
+    stationarity = np.abs(p @ x + q + a.T @ y).max(initial=0.0)
+    primal = np.maximum(np.maximum(lo - ax, ax - hi), 0.0).max(initial=0.0)
+    y_up = np.maximum(y, 0.0)
+    y_lo = np.maximum(-y, 0.0)
+    with np.errstate(invalid="ignore"):
+        comp_up = np.where(np.isfinite(hi), y_up * (hi - ax), y_up)
+        comp_lo = np.where(np.isfinite(lo), y_lo * (ax - lo), y_lo)
+    comp = max(np.abs(comp_up).max(initial=0.0), np.abs(comp_lo).max(initial=0.0))
+    return float(max(stationarity, primal, comp))
+
+
+def solve_clarabel(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray,
+                   hi: np.ndarray) -> QPResult:
+    """The same QP by Clarabel (interior point): the robust fallback when OSQP's tail is long."""
+    import clarabel
+
+    eq = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) <= 1e-12)
+    up = np.isfinite(hi) & ~eq
+    dn = np.isfinite(lo) & ~eq
+    blocks = [a[eq], a[up], -a[dn]]
+    rhs = np.concatenate([hi[eq], hi[up], -lo[dn]])
+    cones: list[object] = []
+    if eq.any():
+        cones.append(clarabel.ZeroConeT(int(eq.sum())))
+    if up.any() or dn.any():
+        cones.append(clarabel.NonnegativeConeT(int(up.sum() + dn.sum())))
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = 1e-9
+    settings.tol_gap_rel = 1e-9
+    settings.tol_feas = 1e-9
+    solver = clarabel.DefaultSolver(
+        sp.csc_matrix(sp.triu(sp.csc_matrix(p))), np.asarray(q, dtype=float),
+        sp.csc_matrix(np.vstack(blocks)), rhs, cones, settings)
+    sol = solver.solve()
+    z = np.asarray(sol.z, dtype=float)
+    y = np.zeros(a.shape[0])
+    n_eq, n_up = int(eq.sum()), int(up.sum())
+    y[eq] = z[:n_eq]
+    y[up] += z[n_eq:n_eq + n_up]
+    y[dn] -= z[n_eq + n_up:]
+    status = "solved" if str(sol.status) in ("Solved", "SolverStatus.Solved") else str(sol.status)
+    return QPResult(x=np.asarray(sol.x, dtype=float), y=y, status=status.lower(),
+                    iterations=int(sol.iterations), polished=False)
+
+
+class QPSolver:
+    """min 1/2 z'Pz + q'z s.t. lo <= Az <= hi with P, A fixed: OSQP warm-started each call,
+    Clarabel on the same data when OSQP does not reach ``solved`` within its iteration cap."""
+
+    def __init__(self, p: np.ndarray, a: np.ndarray, q: np.ndarray, lo: np.ndarray,
+                 hi: np.ndarray, max_iter: int = 4000, **settings: object) -> None:
+        self.P = p
+        self.A = a
+        self._osqp = make_solver(p, q, a, lo, hi, max_iter=max_iter, **settings)
+        self.fallbacks = 0
+
+    def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[QPResult, str]:
+        """Returns the result and the solver that produced it ("osqp" or "clarabel")."""
+        self._osqp.update(q=q, l=lo, u=hi)
+        res = solve(self._osqp)
+        if res.ok:
+            return res, "osqp"
+        self.fallbacks += 1
+        alt = solve_clarabel(self.P, q, self.A, lo, hi)
+        if alt.ok:
+            self._osqp.warm_start(x=alt.x, y=alt.y)
+        return alt, "clarabel"

@@ -1,0 +1,1 @@
+"""Human-cost learning: demonstrations, the max-entropy likelihood, fitting, validation."""

@@ -1,0 +1,175 @@
+"""What every source adapter returns, and the checks they share.
+
+An adapter maps one input format to the one SI schema of the store: an optional trajectories
+frame (per vehicle and frame), an events frame and an event-samples frame keyed by a local
+event index ``event`` (0..n-1), which the ingest replaces by global ``event_id`` values.
+"""
+
+from __future__ import annotations
+
+import gzip
+import io
+import zipfile
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import pandas as pd
+
+from ..errors import InputError
+
+# |a| above this is implausible for a passenger car; its share is a data-quality figure.
+HARD_ACCEL_MPS2 = 4.0
+
+Progress = Callable[[str, float], None]
+
+SAMPLE_COLUMNS = (
+    "event", "k", "t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps", "speed_limit_mps",
+)
+
+
+def no_progress(_stage: str, _fraction: float) -> None:
+    """A progress callback that ignores its reports."""
+
+
+@dataclass(frozen=True)
+class AdapterOutput:
+    """One source in SI: events, their samples, optional trajectories, and a summary."""
+
+    kind: str
+    recognized: str
+    n_rows: int
+    events: pd.DataFrame
+    samples: pd.DataFrame
+    trajectories: pd.DataFrame | None = None
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+def open_text(path: Path) -> IO[bytes]:
+    """Open a plain, ``.gz`` or single-member ``.zip`` file for reading (decompressed)."""
+    name = path.name.lower()
+    try:
+        if name.endswith(".gz"):
+            return gzip.open(path, "rb")
+        if name.endswith(".zip"):
+            archive = zipfile.ZipFile(path)
+            members = [m for m in archive.namelist() if not m.endswith("/")]
+            if len(members) != 1:
+                raise InputError(
+                    f"zip archive must hold exactly one file, found {len(members)}", path
+                )
+            return archive.open(members[0])
+        return open(path, "rb")
+    except (OSError, zipfile.BadZipFile) as exc:
+        raise InputError(f"cannot open: {exc}", path) from exc
+
+
+def read_bytes(path: Path) -> bytes:
+    """The whole decompressed content; corrupt archives become an InputError."""
+    try:
+        with open_text(path) as handle:
+            data = handle.read()
+    except (OSError, EOFError, zipfile.BadZipFile, gzip.BadGzipFile) as exc:
+        raise InputError(f"corrupt or truncated compressed file: {exc}", path) from exc
+    if not data.strip():
+        raise InputError("file is empty", path)
+    return data
+
+
+def first_line(path: Path) -> str:
+    """The first non-blank line of the (decompressed) file."""
+    try:
+        with open_text(path) as handle:
+            for raw in handle:
+                line = raw.decode("utf-8", errors="replace").strip()
+                if line:
+                    return line
+    except (OSError, EOFError, zipfile.BadZipFile, gzip.BadGzipFile) as exc:
+        raise InputError(f"corrupt or truncated compressed file: {exc}", path) from exc
+    raise InputError("file is empty", path)
+
+
+def read_csv_bytes(data: bytes, path: Path, **kwargs: Any) -> pd.DataFrame:
+    """pandas.read_csv over bytes with parser errors turned into InputError."""
+    try:
+        return pd.read_csv(io.BytesIO(data), **kwargs)
+    except pd.errors.EmptyDataError as exc:
+        raise InputError("file is empty", path) from exc
+    except (pd.errors.ParserError, ValueError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot parse: {exc}", path) from exc
+
+
+def require_columns(frame: pd.DataFrame, required: Iterable[str], path: Path) -> None:
+    missing = [c for c in required if c not in frame.columns]
+    if missing:
+        raise InputError(f"missing required column(s): {', '.join(missing)}", path)
+
+
+def require_numeric(
+    frame: pd.DataFrame, columns: Iterable[str], path: Path, *, header_lines: int = 1
+) -> None:
+    """Convert ``columns`` to float in place; a non-numeric or missing value is an InputError
+    naming the line (1-based, counting ``header_lines``) and the column."""
+    for col in columns:
+        series = frame[col]
+        if not pd.api.types.is_numeric_dtype(series):
+            values = pd.to_numeric(series, errors="coerce")
+            bad = values.isna() & series.notna()
+            if bad.any():
+                i = int(np.flatnonzero(bad.to_numpy())[0])
+                raise InputError(
+                    f"line {i + 1 + header_lines}: non-numeric value {series.iloc[i]!r} in "
+                    f"column {col}",
+                    path,
+                )
+            frame[col] = values
+        missing = frame[col].isna().to_numpy()
+        if missing.any():
+            i = int(np.flatnonzero(missing)[0])
+            raise InputError(
+                f"line {i + 1 + header_lines}: missing value in column {col} "
+                "(truncated row or empty field)",
+                path,
+            )
+        if not np.isfinite(frame[col].to_numpy(dtype=float)).all():
+            i = int(np.flatnonzero(~np.isfinite(frame[col].to_numpy(dtype=float)))[0])
+            raise InputError(f"line {i + 1 + header_lines}: non-finite value in column {col}",
+                             path)
+
+
+def event_table(samples: pd.DataFrame, extra: pd.DataFrame) -> pd.DataFrame:
+    """Per-event statistics and quality flags from the samples, joined to ``extra`` (indexed
+    by the local event index) which carries the ids, lane, split and the like."""
+    grouped = samples.groupby("event", sort=True)
+    stats = pd.DataFrame(
+        {
+            "t_start_s": grouped["t_s"].min(),
+            "n_samples": grouped["k"].size(),
+            "duration_s": grouped["t_s"].max() - grouped["t_s"].min(),
+            "speed_limit_mps": grouped["speed_limit_mps"].max(),
+            "mean_gap_m": grouped["gap_m"].mean(),
+            "min_gap_m": grouped["gap_m"].min(),
+            "mean_speed_mps": grouped["speed_mps"].mean(),
+            "n_negative_gap": (samples["gap_m"] < 0).groupby(samples["event"]).sum(),
+            "max_abs_accel_mps2": samples["accel_mps2"].abs().groupby(samples["event"]).max(),
+        }
+    )
+    stats["flag_negative_gap"] = stats["n_negative_gap"] > 0
+    stats["flag_hard_accel"] = stats["max_abs_accel_mps2"] > HARD_ACCEL_MPS2
+    out = stats.join(extra, how="left")
+    out.index.name = "event"
+    return out.reset_index()
+
+
+def lead_speed_limit(samples: pd.DataFrame) -> pd.Series:
+    """DESIGN.md: a demonstration without its own speed limit uses the max of its leader's
+    speed over the event."""
+    return samples.groupby("event")["lead_speed_mps"].transform("max")
+
+
+def share_above(values: np.ndarray, threshold: float = HARD_ACCEL_MPS2) -> float:
+    """Share of finite samples with |value| > threshold (0 for no samples)."""
+    finite = values[np.isfinite(values)]
+    return float(np.mean(np.abs(finite) > threshold)) if finite.size else 0.0

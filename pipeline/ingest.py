@@ -1,0 +1,256 @@
+"""`socialav ingest` as a library call: recognize each file, run its adapter, write the store.
+
+Every file is recognized (``auto``: by its header and column count) and parsed before anything
+is written; then all writes of the call happen in one transaction, so a bad file anywhere in
+the list leaves the database as it was. A file whose sha256 is already in ``sources`` is
+skipped ("unchanged"), so re-ingesting is idempotent.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .. import __version__
+from .adapters import ngsim_pairs, ngsim_raw, sim_demos
+from .adapters.base import AdapterOutput, first_line
+from .errors import InputError
+from .store import DEFAULT_DB, TABLES, Store
+
+FORMATS = ("auto", "ngsim-raw", "ngsim-pairs", "sim-demos")
+_LOADERS: dict[str, Callable[..., AdapterOutput]] = {
+    "ngsim-raw": ngsim_raw.load,
+    "ngsim-pairs": ngsim_pairs.load,
+    "sim-demos": sim_demos.load,
+}
+ProgressCallback = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class SourceReport:
+    """What happened to one input: ``status`` is "ingested" or "unchanged"."""
+
+    path: str
+    kind: str
+    recognized: str
+    sha256: str
+    status: str
+    source_id: int
+    n_rows: int
+    n_events: int
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class IngestReport:
+    """The result of one ingest call."""
+
+    db_path: str
+    sources: tuple[SourceReport, ...]
+
+    @property
+    def n_events(self) -> int:
+        return sum(s.n_events for s in self.sources if s.status == "ingested")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "db": self.db_path,
+            "sources": [s.__dict__ for s in self.sources],
+        }
+
+
+def detect_format(path: Path) -> tuple[str, str]:
+    """(format, what was recognized) from a file's header and column count."""
+    if path.is_dir():
+        if ngsim_pairs.manifest_of(path) is not None:
+            return "ngsim-pairs", "ngsim-pairs (folder with manifest.csv)"
+        raise InputError("a folder must hold a manifest.csv of NGSIM pairs", path)
+    line = first_line(path)
+    for kind, sniff in (("sim-demos", sim_demos.sniff), ("ngsim-pairs", ngsim_pairs.sniff),
+                        ("ngsim-raw", ngsim_raw.sniff)):
+        recognized = sniff(line)
+        if recognized is not None:
+            return kind, recognized
+    n_comma = len(line.split(","))
+    n_space = len(line.split())
+    raise InputError(
+        "unrecognized format: the first line has "
+        f"{max(n_comma, n_space)} columns ({line[:80]!r}); expected the NGSIM raw 18-column "
+        ".txt, the NGSIM CSV export (Vehicle_ID, Frame_ID, ...), NGSIM pairs (t, x_follower, "
+        "...) or simulator demonstrations (driver_id, run_id, t_s, ...); or pass --format",
+        path,
+    )
+
+
+def source_sha256(path: Path, kind: str) -> str:
+    """Content hash of an input (for a pairs folder: the manifest and every listed pair)."""
+    if kind == "ngsim-pairs":
+        return ngsim_pairs.sha256(path)
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _check_path(path: Path) -> None:
+    if not path.exists():
+        raise InputError("no such file or directory", path)
+    if path.is_file() and path.stat().st_size == 0:
+        raise InputError("file is empty", path)
+
+
+def ingest(
+    paths: Sequence[Path | str],
+    *,
+    db: Path | str = DEFAULT_DB,
+    fmt: str = "auto",
+    min_event_s: float = 30.0,
+    progress: ProgressCallback | None = None,
+) -> IngestReport:
+    """Ingest files into the store at ``db`` in one transaction; see the module docstring."""
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r}; choose one of {', '.join(FORMATS)}")
+    if not min_event_s > 0:
+        raise InputError(f"--min-event-s must be positive, got {min_event_s}")
+    if not paths:
+        raise InputError("no input paths given")
+    resolved = [Path(p) for p in paths]
+    for path in resolved:
+        _check_path(path)
+    kinds: list[tuple[str, str]] = []
+    for path in resolved:
+        if fmt == "auto":
+            kinds.append(detect_format(path))
+        else:
+            kinds.append((fmt, f"{fmt} (forced by --format)"))
+    hashes = [source_sha256(p, k) for p, (k, _) in zip(resolved, kinds, strict=True)]
+    report = progress or (lambda _stage, _fraction: None)
+
+    with Store(db) as store:
+        outputs: list[AdapterOutput | None] = []
+        seen: dict[str, int] = {}
+        for i, (path, (kind, _), sha) in enumerate(zip(resolved, kinds, hashes, strict=True)):
+            if store.source_by_sha(sha) is not None or sha in seen:
+                outputs.append(None)
+                continue
+            seen[sha] = i
+            outputs.append(
+                _LOADERS[kind](
+                    path,
+                    min_event_s=min_event_s,
+                    progress=lambda stage, f, _n=path.name: report(f"{_n}: {stage}", f),
+                )
+            )
+
+        results: list[SourceReport] = []
+        with store.transaction():
+            for path, (kind, recognized), sha, out in zip(
+                resolved, kinds, hashes, outputs, strict=True
+            ):
+                if out is None:
+                    # Already in the store, or a repeat of a file written just above.
+                    existing = store.source_by_sha(sha) or {}
+                    n_events = store.fetch_one(
+                        "SELECT count(*) FROM events WHERE source_id = ?",
+                        [int(existing.get("source_id", 0))],
+                    )
+                    results.append(
+                        SourceReport(
+                            path=str(path), kind=kind, recognized=recognized, sha256=sha,
+                            status="unchanged", source_id=int(existing.get("source_id", 0)),
+                            n_rows=int(existing.get("n_rows", 0)),
+                            n_events=int(n_events[0]) if n_events else 0,
+                            summary=json.loads(existing.get("summary") or "{}"),
+                        )
+                    )
+                    continue
+                report(f"{path.name}: writing", 0.95)
+                source_id = _write(store, path, kind, sha, out, fmt=fmt, min_event_s=min_event_s)
+                results.append(
+                    SourceReport(
+                        path=str(path), kind=kind, recognized=out.recognized, sha256=sha,
+                        status="ingested", source_id=source_id, n_rows=out.n_rows,
+                        n_events=len(out.events), summary=out.summary,
+                    )
+                )
+    return IngestReport(db_path=str(db), sources=tuple(results))
+
+
+def _table_columns(table: str) -> list[str]:
+    names = []
+    for line in TABLES[table].split(","):
+        token = line.strip().split()
+        if token and token[0] != "PRIMARY":
+            names.append(token[0])
+    return names
+
+
+def _write(
+    store: Store, path: Path, kind: str, sha: str, out: AdapterOutput, *, fmt: str,
+    min_event_s: float,
+) -> int:
+    source_id = store.add_source(
+        kind=kind,
+        path=str(path.resolve()),
+        sha256=sha,
+        n_rows=out.n_rows,
+        options={"format": fmt, "recognized": out.recognized, "min_event_s": min_event_s},
+        summary=out.summary,
+        code_version=__version__,
+    )
+    first_event = store.next_id("events", "event_id")
+    events = out.events.copy()
+    events["event_id"] = events["event"] + first_event
+    events["source_id"] = source_id
+    store.insert_frame("events", events[[c for c in _table_columns("events")
+                                         if c in events.columns]])
+    samples = out.samples
+    samples = samples.assign(event_id=samples["event"] + first_event).drop(columns="event")
+    store.insert_frame("event_samples", samples)
+    if out.trajectories is not None:
+        trajectories = out.trajectories.assign(source_id=source_id)
+        store.insert_frame("trajectories", trajectories)
+    return source_id
+
+
+def format_summary(report: IngestReport) -> str:
+    """The human-readable ingest summary (the CLI prints it on stderr)."""
+    lines: list[str] = []
+    for s in report.sources:
+        if s.status == "unchanged":
+            lines.append(
+                f"{s.path}: unchanged (already ingested as source {s.source_id}, same sha256 "
+                f"{s.sha256[:12]}); nothing written"
+            )
+            continue
+        summary = s.summary
+        lines.append(f"{s.path}: recognized as {s.recognized}; source {s.source_id}")
+        lines.append(f"  rows read: {summary.get('rows_read', s.n_rows)}")
+        dropped = summary.get("rows_dropped", {})
+        lines.append(
+            "  rows dropped: "
+            + (", ".join(f"{k} {v}" for k, v in dropped.items()) if dropped else "none")
+        )
+        if "rows_not_in_events" in summary:
+            lines.append(
+                "  rows not in events: "
+                + ", ".join(f"{k} {v}" for k, v in summary["rows_not_in_events"].items())
+            )
+        lines.append(f"  events found: {s.n_events} ({summary.get('event_samples', 0)} samples)")
+        quality = summary.get("quality", {})
+        if quality:
+            lines.append(
+                "  quality: |a| > 4 m/s^2 in "
+                f"{100 * quality.get('share_abs_accel_gt_4_raw', 0.0):.2f}% of rows before "
+                f"smoothing, {100 * quality.get('share_abs_accel_gt_4_smoothed', 0.0):.2f}% "
+                f"after; negative gaps in {quality.get('negative_gap_samples', 0)} event samples"
+            )
+        if "smoothing" in summary:
+            lines.append(f"  smoothing: {summary['smoothing']}")
+    lines.append(f"database: {report.db_path} ({report.n_events} new events)")
+    return "\n".join(lines)

@@ -1,0 +1,125 @@
+"""PV speed profiles: the built-in daily commute and profiles read from CSV files.
+
+The commute (about 10 minutes at dt = 0.1 s) is deterministic and synthetic, built from
+segments of target speeds joined by jerk-limited transitions:
+
+1. urban stop-and-go: a start from standstill, three stops, 8-14 m/s between them (~3 min);
+2. on-ramp: merging acceleration from 13 to 29 m/s (~45 s);
+3. highway cruising near 29 m/s (27.5-30 m/s speed waves, ~4 min);
+4. exit: deceleration on the off-ramp to 15 m/s;
+5. urban again: two stops and a final stop (~1.5 min).
+
+Every transition uses a smooth (raised-cosine) acceleration pulse, so |a| <= 2.5 m/s^2 and
+the jerk stays bounded (checked by ``check_drivable``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+
+DT_S = 0.1
+MAX_ACCEL_MPS2 = 2.5
+MAX_JERK_MPS3 = 3.0
+
+# (duration of the segment in s, target speed at its end in m/s, time spent at the target)
+_COMMUTE_SEGMENTS: tuple[tuple[float, float], ...] = (
+    # (target speed m/s, hold time s at the target after a jerk-limited transition)
+    (0.0, 10.0), (12.0, 25.0), (0.0, 15.0), (14.0, 22.0), (8.0, 12.0), (0.0, 12.0),
+    (13.0, 24.0),                                  # urban stop-and-go
+    (29.0, 35.0),                                  # on-ramp merge to highway
+    (27.5, 55.0), (30.0, 55.0), (28.0, 55.0), (29.5, 55.0),  # highway waves
+    (15.0, 25.0),                                  # exit
+    (11.0, 18.0), (0.0, 12.0), (12.0, 22.0), (0.0, 15.0),     # urban again
+)
+
+
+def _transition(v0: float, v1: float, peak_accel: float, dt: float) -> np.ndarray:
+    """Speeds from v0 to v1 with a raised-cosine acceleration pulse of the given peak."""
+    dv = v1 - v0
+    if dv == 0:
+        return np.empty(0)
+    # a(t) = a_pk (1 - cos(2 pi t / T)) / 2 integrates to a_pk T / 2 = dv
+    duration = max(2.0 * abs(dv) / peak_accel, 2.0)
+    # jerk of the pulse: a_pk pi / T; enforce the limit by lengthening the pulse
+    a_pk = 2.0 * abs(dv) / duration
+    while a_pk * np.pi / duration > MAX_JERK_MPS3:
+        duration *= 1.1
+        a_pk = 2.0 * abs(dv) / duration
+    t = np.arange(1, int(np.ceil(duration / dt)) + 1) * dt
+    t = np.minimum(t, duration)
+    frac = t / duration - np.sin(2.0 * np.pi * t / duration) / (2.0 * np.pi)
+    return v0 + dv * frac
+
+
+def commute_profile(dt_s: float = DT_S) -> np.ndarray:
+    """The built-in deterministic daily-commute PV speed profile (m/s at dt_s)."""
+    v = 0.0
+    parts: list[np.ndarray] = [np.zeros(1)]
+    for target, hold in _COMMUTE_SEGMENTS:
+        peak = 2.0 if target > v else 2.4
+        parts.append(_transition(v, target, peak, dt_s))
+        v = target
+        parts.append(np.full(int(round(hold / dt_s)), v))
+    profile = np.concatenate(parts)
+    return np.maximum(profile, 0.0)
+
+
+def check_drivable(speed_mps: np.ndarray, dt_s: float = DT_S,
+                   max_accel_mps2: float = MAX_ACCEL_MPS2,
+                   max_jerk_mps3: float = MAX_JERK_MPS3) -> None:
+    """Raise ValueError if a profile is not physically drivable."""
+    if np.any(speed_mps < 0):
+        raise ValueError("negative speed in profile")
+    acc = np.diff(speed_mps) / dt_s
+    if np.any(np.abs(acc) > max_accel_mps2 + 1e-9):
+        raise ValueError(f"|a| exceeds {max_accel_mps2} m/s^2 (max {np.abs(acc).max():.2f})")
+    jerk = np.diff(acc) / dt_s
+    if np.any(np.abs(jerk) > max_jerk_mps3 + 1e-6):
+        raise ValueError(f"|jerk| exceeds {max_jerk_mps3} m/s^3 (max {np.abs(jerk).max():.2f})")
+
+
+def read_profile_csv(path: Path, dt_s: float = DT_S) -> np.ndarray:
+    """A PV speed profile from a CSV with columns ``t_s, speed_mps``, resampled to dt_s.
+
+    Raises InputError (naming the file) for a missing file or column, non-numeric values,
+    negative or non-finite speeds, or times that do not increase.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("file does not exist", path)
+    try:
+        frame = pd.read_csv(path, skipinitialspace=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot parse as CSV ({exc.__class__.__name__}: {exc})", path) from exc
+    frame.columns = [str(c).strip() for c in frame.columns]
+    missing = [c for c in ("t_s", "speed_mps") if c not in frame.columns]
+    if missing:
+        raise InputError(
+            f"missing required column(s) {', '.join(missing)}; expected columns t_s, speed_mps "
+            f"(found: {', '.join(frame.columns) or 'none'})", path)
+    if len(frame) < 2:
+        raise InputError("needs at least two rows", path)
+    values = {}
+    for col in ("t_s", "speed_mps"):
+        num = pd.to_numeric(frame[col], errors="coerce")
+        bad = num.isna() | ~np.isfinite(num.to_numpy(dtype=float, na_value=np.nan))
+        if bad.any():
+            row = int(np.flatnonzero(bad.to_numpy())[0])
+            raise InputError(
+                f"non-numeric or missing value {frame[col].iloc[row]!r} in column {col} at data "
+                f"row {row + 1}", path)
+        values[col] = num.to_numpy(dtype=float)
+    t, v = values["t_s"], values["speed_mps"]
+    if np.any(v < 0):
+        row = int(np.flatnonzero(v < 0)[0])
+        raise InputError(f"negative speed {v[row]} m/s in column speed_mps at data row {row + 1}",
+                         path)
+    if np.any(np.diff(t) <= 0):
+        raise InputError("column t_s must be strictly increasing", path)
+    grid = np.arange(t[0], t[-1] + 1e-9, dt_s)
+    return np.interp(grid, t, v)
