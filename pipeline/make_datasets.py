@@ -62,13 +62,15 @@ def _idm(gap: np.ndarray, v: np.ndarray, v_lead: np.ndarray, p: dict[str, np.nda
 
 
 def simulate_platoons(
-    rng: np.random.Generator, *, n_lanes: int = 3, vehicles_per_lane: int = 9,
+    rng: np.random.Generator, *, n_lanes: int = 4, vehicles_per_lane: int = 9,
     duration_s: float = 240.0, mean_speed_mps: float = 9.0,
 ) -> Platoon:
     """Platoons in ``n_lanes`` lanes, vehicle 0 of each lane on ``leader_profile``."""
     n_steps = int(round(duration_s / DT_S)) + 1
-    lv = np.stack([leader_profile(rng, n_steps, mean_speed_mps * rng.uniform(0.8, 1.2))
-                   for _ in range(n_lanes)])
+    # Lane speeds from congested to free-flowing: in the fastest lane a vehicle crosses the
+    # section in under 30 s, so its car-following runs are too short to be events.
+    factors = np.linspace(0.75, 2.0, n_lanes) * rng.uniform(0.95, 1.05, n_lanes)
+    lv = np.stack([leader_profile(rng, n_steps, mean_speed_mps * f) for f in factors])
     shape = (n_lanes, vehicles_per_lane)
     vclass = np.full(shape, 2)
     trucks = rng.random(shape) < 0.12
