@@ -31,7 +31,7 @@ def register(app: typer.Typer) -> None:
         console = Console(stderr=True)
         progress = Progress(
             TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-            console=console, transient=True,
+            console=console, transient=True, disable=not console.is_terminal,
         )
         task = progress.add_task("ingest", total=1.0)
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import __version__
+from socialav import __version__
+
 from .adapters import ngsim_pairs, ngsim_raw, sim_demos
 from .adapters.base import AdapterOutput, first_line
 from .errors import InputError

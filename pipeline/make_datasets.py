@@ -24,10 +24,9 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-
-from ..controllers.human import HumanPlanner
-from ..controllers.model import LongitudinalModel
-from ..controllers.params import DT_S, FEET_TO_M, HumanParams, HumanWeights
+from socialav.controllers.human import HumanPlanner
+from socialav.controllers.model import LongitudinalModel
+from socialav.controllers.params import DT_S, FEET_TO_M, HumanParams, HumanWeights
 
 SEED = 20240413
 SECTION_FT = 1650.0
@@ -57,7 +56,8 @@ def leader_profile(rng: np.random.Generator, n_steps: int, mean_mps: float) -> n
 def _idm(gap: np.ndarray, v: np.ndarray, v_lead: np.ndarray, p: dict[str, np.ndarray]
          ) -> np.ndarray:
     """IDM acceleration (eq. 21) with per-vehicle parameter arrays."""
-    s_star = p["s0"] + np.maximum(0.0, v * p["T"] + v * (v - v_lead) / (2 * np.sqrt(p["a"] * p["b"])))
+    brake = v * (v - v_lead) / (2 * np.sqrt(p["a"] * p["b"]))
+    s_star = p["s0"] + np.maximum(0.0, v * p["T"] + brake)
     return p["a"] * (1 - (v / p["v0"]) ** 4 - (s_star / np.maximum(gap, 0.1)) ** 2)
 
 

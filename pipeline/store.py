@@ -395,7 +395,7 @@ class Store:
         for event_id, group in frame.groupby("event_id", sort=True):
             out.append(
                 EventSamples(
-                    event_id=int(event_id),  # type: ignore[call-overload]
+                    event_id=int(str(event_id)),
                     **{c: group[c].to_numpy(dtype=float) for c in frame.columns[1:]},
                 )
             )

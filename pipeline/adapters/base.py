@@ -52,7 +52,7 @@ def open_text(path: Path) -> IO[bytes]:
     name = path.name.lower()
     try:
         if name.endswith(".gz"):
-            return gzip.open(path, "rb")
+            return gzip.GzipFile(path, "rb")  # type: ignore[return-value]
         if name.endswith(".zip"):
             archive = zipfile.ZipFile(path)
             members = [m for m in archive.namelist() if not m.endswith("/")]

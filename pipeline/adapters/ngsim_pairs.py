@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from socialav.controllers.params import DT_S, FEET_TO_M
 
-from ...controllers.params import DT_S, FEET_TO_M
 from ..errors import InputError
 from .base import (
     AdapterOutput,
@@ -42,8 +42,9 @@ _IDS = re.compile(r"_f(\d+)_l(\d+)_")
 
 
 def sniff(line: str) -> str | None:
+    """Recognized by its header: most of the pair columns (the adapter names any missing)."""
     names = {t.strip().strip('"') for t in line.split(",")}
-    if set(PAIR_COLUMNS) <= names:
+    if len(set(PAIR_COLUMNS) & names) >= 4:
         return "ngsim-pairs (single pair file)"
     if set(MANIFEST_COLUMNS) <= names:
         return "ngsim-pairs (manifest.csv)"

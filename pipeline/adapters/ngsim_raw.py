@@ -13,7 +13,8 @@ Steps, all vectorized over rows (one short loop over vehicle segments for the fi
 3. Smoothing: a vehicle's trajectory is cut into segments of consecutive frames; on each,
    speed and acceleration are the first and second derivatives of a Savitzky-Golay fit to the
    positions (cubic, window ``SG_WINDOW`` = 2.1 s for position and speed, ``SG_WINDOW_ACCEL``
-   = 4.1 s for acceleration, the window shrunk on shorter segments). The file's own v_Vel and
+   = 4.1 s for acceleration; the window shrunk on shorter segments, a straight-line fit below
+   5 samples; edges fitted as SciPy's ``mode="interp"``). The file's own v_Vel and
    v_Acc (differentiated raw positions, noisy per Thiemann, Treiber & Kesting 2008) are kept as
    ``speed_mps`` / ``accel_mps2``.
 4. Events: runs of consecutive frames of one follower behind one leader (``Preceding``), both in
@@ -27,14 +28,15 @@ Times: ``t_s = Frame_ID * 0.1`` (Global_Time is not epoch ms in every export).
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from scipy.signal import savgol_filter
+from socialav.controllers.params import DT_S, FEET_TO_M
 
-from ...controllers.params import DT_S, FEET_TO_M
 from ..errors import InputError
 from .base import (
     AdapterOutput,
@@ -75,7 +77,7 @@ def sniff(line: str) -> str | None:
     """Which raw layout a first line belongs to, or None."""
     tokens = line.split(",")
     names = {t.strip().strip('"').lower() for t in tokens}
-    if len(tokens) >= 18 and {"vehicle_id", "frame_id", "local_y"} <= names:
+    if {"vehicle_id", "frame_id"} <= names:
         return "ngsim-raw (data.transportation.gov CSV with header)"
     fields = line.split()
     if len(fields) == len(COLUMNS_18) and "," not in line:
@@ -131,30 +133,68 @@ def _segments(new_segment: np.ndarray) -> np.ndarray:
     return np.append(starts, len(new_segment))
 
 
+@lru_cache(maxsize=64)
+def _sg_operators(window: int, deriv: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Savitzky-Golay as linear maps: centre weights (window,), and the (half, window) maps
+    that evaluate the fit at the first / last ``half`` samples of a segment (SciPy's
+    ``mode="interp"``). Units: per sample^deriv."""
+    t = np.arange(window, dtype=float)
+    order = min(SG_ORDER, window - 1)
+    pinv = np.linalg.pinv(np.vander(t, order + 1, increasing=True))
+    powers = np.arange(order + 1)
+    factor = np.array([math.perm(int(c), deriv) for c in powers], dtype=float)
+
+    def at(points: np.ndarray) -> np.ndarray:
+        exps = np.clip(powers - deriv, 0, None)
+        return (factor * points[:, None] ** exps) @ pinv
+
+    half = window // 2
+    centre = at(np.array([float(half)]))[0]
+    return centre, at(t[:half]), at(t[window - half:])
+
+
+def _sg(x: np.ndarray, lo: np.ndarray, hi: np.ndarray, window: int, deriv: int) -> np.ndarray:
+    """Savitzky-Golay fit (or its derivative) of every segment ``lo[i]:hi[i]`` of ``x``,
+    vectorized: one correlation for all interiors, one matrix product per edge side."""
+    out = np.empty_like(x)
+    scale = DT_S**deriv
+    n = hi - lo
+    full = n >= window
+    centre, left, right = _sg_operators(window, deriv)
+    if len(x) >= window:  # else every segment is short and handled below
+        out[:] = np.correlate(x, centre, mode="same") / scale
+    half = window // 2
+    idx = np.arange(window)
+    if full.any():
+        win_left = x[lo[full, None] + idx]
+        win_right = x[hi[full, None] - window + idx]
+        out[lo[full, None] + np.arange(half)] = win_left @ left.T / scale
+        out[hi[full, None] - half + np.arange(half)] = win_right @ right.T / scale
+    for a, b in zip(lo[~full], hi[~full], strict=True):
+        m = b - a
+        w = m if m % 2 else m - 1
+        if w < SG_ORDER + 2:
+            # Too short to fit a cubic: a straight line through the samples (or nothing).
+            if m >= 2 and deriv < 2:
+                out[a:b] = np.polyval(np.polyder(np.polyfit(np.arange(m), x[a:b], 1), deriv),
+                                      np.arange(m)) / scale
+            else:
+                out[a:b] = x[a:b] if deriv == 0 else (0.0 if m >= 2 else np.nan)
+            continue
+        out[a:b] = _sg(x[a:b], np.array([0]), np.array([m]), w, deriv)
+    return out
+
+
 def smooth(
     position_m: np.ndarray, bounds: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Smoothed position, speed and acceleration per segment ``bounds[i]:bounds[i+1]``."""
-    pos = np.empty_like(position_m)
-    vel = np.empty_like(position_m)
-    acc = np.empty_like(position_m)
-    for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
-        x = position_m[lo:hi]
-        n = hi - lo
-        if n < SG_ORDER + 2:
-            pos[lo:hi] = x
-            if n >= 2:
-                vel[lo:hi] = np.gradient(x, DT_S)
-            else:
-                vel[lo:hi] = np.nan
-            acc[lo:hi] = np.gradient(vel[lo:hi], DT_S) if n >= 2 else np.nan
-            continue
-        w = min(SG_WINDOW, n if n % 2 else n - 1)
-        wa = min(SG_WINDOW_ACCEL, n if n % 2 else n - 1)
-        pos[lo:hi] = savgol_filter(x, w, SG_ORDER, mode="interp")
-        vel[lo:hi] = savgol_filter(x, w, SG_ORDER, deriv=1, delta=DT_S, mode="interp")
-        acc[lo:hi] = savgol_filter(x, wa, SG_ORDER, deriv=2, delta=DT_S, mode="interp")
-    return pos, vel, acc
+    lo, hi = bounds[:-1], bounds[1:]
+    return (
+        _sg(position_m, lo, hi, SG_WINDOW, 0),
+        _sg(position_m, lo, hi, SG_WINDOW, 1),
+        _sg(position_m, lo, hi, SG_WINDOW_ACCEL, 2),
+    )
 
 
 def load(
@@ -274,6 +314,11 @@ def load(
     events = event_table(samples, extra)
 
     progress("trajectories", 0.85)
+    location_column = (
+        pd.Categorical.from_codes(g, categories=pd.Index([str(x) for x in loc_names]))
+        if loc_names[0] is not None
+        else None
+    )
     trajectories = pd.DataFrame(
         {
             "vehicle_id": vid,
@@ -290,9 +335,7 @@ def load(
             "speed_smooth_mps": vel_s,
             "accel_smooth_mps2": acc_s,
             "lateral_m": lateral,
-            "location": pd.Categorical.from_codes(g, categories=[str(x) for x in loc_names])
-            if loc_names[0] is not None
-            else None,
+            "location": location_column,
         }
     )
     trajectories.loc[~has_leader, "leader_id"] = pd.NA

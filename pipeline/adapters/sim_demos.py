@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from socialav.controllers.params import DT_S
 
-from ...controllers.params import DT_S
 from ..errors import InputError
 from .base import (
     AdapterOutput,
@@ -37,8 +37,9 @@ NUMERIC = ("t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps")
 
 
 def sniff(line: str) -> str | None:
+    """Recognized by its header: most of the required columns (the adapter names any missing)."""
     names = {t.strip().strip('"') for t in line.split(",")}
-    if set(REQUIRED) <= names:
+    if len(set(REQUIRED) & names) >= 4:
         return "sim-demos (simulator demonstration CSV)"
     return None
 
