@@ -1,13 +1,79 @@
-"""`socialav fit-irl`: not yet (issue 5)."""
+"""`socialav fit-irl`: max-entropy IRL of the human cost over stored events (issue 5)."""
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+from typing import Any
+
 import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from .errors import SocialAVError
+from .fits import FitIRLReport, fit_irl
+from .store import DEFAULT_DB
+
+
+def _table(report: FitIRLReport) -> Table:
+    d = report.to_dict()
+    table = Table(title=f"IRL fit {d['fit_id']}")
+    table.add_column("quantity")
+    table.add_column("value", justify="right")
+    for name, value in d["weights"].items():
+        table.add_row(f"w {name}", f"{value:.5g}")
+    table.add_row("tau_H [s]", f"{d['tau_h_s']:.3f}" + (" (estimated)" if d["tau_h_estimated"]
+                                                         else ""))
+    table.add_row("windows (train events)", f"{d['n_windows']} ({d['n_train_events']})")
+    table.add_row("log-likelihood (per window)",
+                  f"{d['log_likelihood']:.1f} ({d['mean_log_likelihood']:.3f})")
+    table.add_row("fit time [s]", f"{d['optimizer']['fit_time_s']:.2f}")
+    v: dict[str, Any] | None = d["validation"]
+    if v is not None:
+        table.add_row("held-out events / rule", f"{v['n_events']} / {d['split_rule']}")
+        table.add_row("held-out log-lik per window", f"{v['heldout_mean_log_likelihood']:.3f}")
+        for label, key, unit in (("spacing RMSE", "spacing_rmse_m", "m"),
+                                 ("speed RMSE", "speed_rmse_mps", "m/s"),
+                                 ("spacing NRMSE", "nrmse", "-")):
+            table.add_row(f"{label} [{unit}] IRL / IDM",
+                          f"{v['irl'][key]:.3f} / {v['idm'][key]:.3f}")
+    return table
 
 
 def register(app: typer.Typer) -> None:
     @app.command("fit-irl")
-    def fit_irl() -> None:
-        """Fit the human cost weights by max-entropy IRL (not yet)."""
-        typer.echo("socialav fit-irl: not yet implemented (issue 5)", err=True)
-        raise typer.Exit(3)
+    def fit_irl_command(
+        db: Path = typer.Option(DEFAULT_DB, "--db", help="DuckDB database file."),  # noqa: B008
+        tau_h: float | None = typer.Option(
+            None, "--tau-h", help="Human minimum time headway tau_H [s]; estimated if omitted."
+        ),
+        events: str | None = typer.Option(
+            None, "--events", help="SQL WHERE over the events table, e.g. \"lane = 2\"."
+        ),
+        driver: str | None = typer.Option(None, "--driver", help="Fit one driver_id only."),
+        max_replay_steps: int | None = typer.Option(
+            None, "--max-replay-steps", help="Cap the replayed steps per held-out event."
+        ),
+        as_json: bool = typer.Option(False, "--json", help="Print one JSON document."),
+    ) -> None:
+        """Fit the human cost weights by max-entropy IRL and validate on held-out events."""
+        console = Console(stderr=True)
+        progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                            console=console, transient=True)
+        task = progress.add_task("fit-irl", total=1.0)
+
+        def report(stage: str, fraction: float) -> None:
+            progress.update(task, description=stage, completed=fraction)
+
+        try:
+            with progress:
+                result = fit_irl(db, tau_h_s=tau_h, events_where=events, driver_id=driver,
+                                 max_replay_steps=max_replay_steps, progress=report)
+        except SocialAVError as exc:
+            typer.echo(f"error: {exc}", err=True)
+            raise typer.Exit(exc.exit_code) from None
+        if as_json:
+            typer.echo(json.dumps(result.to_dict()))
+        else:
+            Console().print(_table(result))

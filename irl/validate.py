@@ -1,0 +1,317 @@
+"""Held-out validation of a fitted human model against an IDM calibrated on the same training data.
+
+Replay (both models): from the recorded initial state of each held-out event, simulate the
+follower in closed loop behind the RECORDED leader (the leader's recorded speed drives the gap).
+
+- The IRL human: each step the human plans with ``HumanPlanner`` (the eq. 19 QP, fitted
+  weights and tau_H, the event's speed limit) given a perfect preview of the leader's recorded
+  speeds v_L[k..k+N] (padded with the last recorded speed past the end of the event), applies
+  u[0], and the exact ZOH model steps with the recorded v_L[k]. A step whose QP fails takes the
+  next input of the previous plan (counted as a fallback; 0 when there is none).
+  ``max_steps`` caps the replayed steps per event (default: the whole event).
+- The IDM: ``controllers.idm.idm_step`` behind the same leader, calibrated by
+  ``scipy.optimize.least_squares`` on the spacing of the TRAINING events (a, b, s0, T, v0 with
+  bounds, delta = 4), all events simulated at once as one vectorized batch.
+
+Errors per event and pooled over all samples: spacing RMSE, speed RMSE and the normalized
+spacing error NRMSE = sqrt(mean((s_sim - s_obs)^2)) / sqrt(mean(s_obs^2)) (Punzo et al.).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..controllers.human import HumanPlanner
+from ..controllers.idm import idm_step
+from ..controllers.model import LongitudinalModel
+from ..controllers.params import HumanParams, HumanWeights, IDMParams
+from .demos import EventLike, windows_from_events
+from .fit import mean_log_likelihood
+from .likelihood import DEFAULT_ABS_SMOOTHING_M, DEFAULT_STANDSTILL_GAP_M
+
+IDM_NAMES = ("max_accel_mps2", "comfort_decel_mps2", "standstill_gap_m", "time_headway_s",
+             "desired_speed_mps")
+IDM_LOWER = np.array([0.1, 0.1, 0.1, 0.1, 1.0])
+IDM_UPPER = np.array([6.0, 8.0, 10.0, 3.0, 50.0])
+IDM_START = np.array([2.0, 2.0, 3.0, 1.0, 30.0])  # Table I
+
+
+@dataclass(frozen=True)
+class ErrorFigures:
+    """Spacing RMSE [m], speed RMSE [m/s], NRMSE of spacing [-] over n samples."""
+
+    spacing_rmse_m: float
+    speed_rmse_mps: float
+    nrmse: float
+    n_samples: int
+
+    def __post_init__(self) -> None:
+        if self.n_samples < 1:
+            raise ValueError("ErrorFigures.n_samples must be at least 1")
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"spacing_rmse_m": self.spacing_rmse_m, "speed_rmse_mps": self.speed_rmse_mps,
+                "nrmse": self.nrmse, "n_samples": self.n_samples}
+
+
+def error_figures(gap_sim: np.ndarray, gap_obs: np.ndarray, speed_sim: np.ndarray,
+                  speed_obs: np.ndarray) -> ErrorFigures:
+    """Error figures of one simulated trajectory (or of pooled samples)."""
+    ds = np.asarray(gap_sim, float) - np.asarray(gap_obs, float)
+    dv = np.asarray(speed_sim, float) - np.asarray(speed_obs, float)
+    rmse = float(np.sqrt(np.mean(ds**2)))
+    return ErrorFigures(spacing_rmse_m=rmse, speed_rmse_mps=float(np.sqrt(np.mean(dv**2))),
+                        nrmse=rmse / float(np.sqrt(np.mean(np.asarray(gap_obs, float) ** 2))),
+                        n_samples=int(ds.size))
+
+
+@dataclass(frozen=True)
+class Replay:
+    """A simulated follower behind a recorded leader: gap and speed at k = 0..T-1."""
+
+    event_id: int
+    gap_m: np.ndarray
+    speed_mps: np.ndarray
+    n_fallbacks: int = 0
+    n_soft: int = 0
+
+    def __post_init__(self) -> None:
+        if self.gap_m.shape != self.speed_mps.shape:
+            raise ValueError("Replay.gap_m and speed_mps must have the same shape")
+
+
+def _preview(lead: np.ndarray, k: int, n: int) -> np.ndarray:
+    out = lead[k:k + n + 1]
+    if out.size < n + 1:
+        out = np.concatenate([out, np.full(n + 1 - out.size, lead[-1])])
+    return out
+
+
+def replay_human(event: EventLike, weights: HumanWeights, tau_h_s: float, *,
+                 model: LongitudinalModel | None = None,
+                 standstill_gap_m: float = DEFAULT_STANDSTILL_GAP_M,
+                 max_steps: int | None = None) -> Replay:
+    """Closed-loop replay of the fitted human behind the recorded leader (module docstring)."""
+    model = model if model is not None else LongitudinalModel()
+    n = model.horizon
+    lead = np.asarray(event.lead_speed_mps, dtype=float)
+    total = lead.size if max_steps is None else min(lead.size, int(max_steps) + 1)
+    limit = float(np.max(np.asarray(event.speed_limit_mps, dtype=float)))
+    planner = HumanPlanner(HumanParams(weights=weights, tau_h_s=tau_h_s,
+                                       standstill_gap_m=standstill_gap_m,
+                                       speed_limit_mps=limit), model=model)
+    x = np.array([event.gap_m[0], event.speed_mps[0], event.accel_mps2[0]], dtype=float)
+    states = np.empty((total, 3))
+    states[0] = x
+    previous: np.ndarray | None = None
+    fallbacks = soft = 0
+    for k in range(total - 1):
+        plan = planner.plan(x, _preview(lead, k, n))
+        if plan.status.startswith("solved") and np.all(np.isfinite(plan.u)):
+            soft += plan.status != "solved"
+            previous = plan.u
+            u0 = float(plan.u[0])
+        else:
+            fallbacks += 1
+            if previous is not None and previous.size > 1:
+                previous = previous[1:]
+                u0 = float(previous[0])
+            else:
+                previous = None
+                u0 = 0.0
+        x = model.step(x, u0, float(lead[k]))
+        states[k + 1] = x
+    return Replay(event_id=int(event.event_id), gap_m=states[:, 0].copy(),
+                  speed_mps=states[:, 1].copy(), n_fallbacks=fallbacks, n_soft=soft)
+
+
+def _idm_params(theta: np.ndarray) -> IDMParams:
+    a, b, s0, t, v0 = (float(x) for x in theta)
+    return IDMParams(max_accel_mps2=a, comfort_decel_mps2=b, standstill_gap_m=s0,
+                     time_headway_s=t, desired_speed_mps=v0)
+
+
+@dataclass(frozen=True)
+class _Batch:
+    """Events padded to a common length: lead (E, T), masks (E, T), observations."""
+
+    lead: np.ndarray
+    gap_obs: np.ndarray
+    speed_obs: np.ndarray
+    mask: np.ndarray
+    gap0: np.ndarray
+    speed0: np.ndarray
+
+
+def _batch(events: Sequence[EventLike]) -> _Batch:
+    length = max(len(e.gap_m) for e in events)
+    shape = (len(events), length)
+    lead, gap, speed = np.zeros(shape), np.zeros(shape), np.zeros(shape)
+    mask = np.zeros(shape, dtype=bool)
+    for i, e in enumerate(events):
+        m = len(e.gap_m)
+        lead[i, :m] = e.lead_speed_mps
+        lead[i, m:] = e.lead_speed_mps[-1]
+        gap[i, :m] = e.gap_m
+        speed[i, :m] = e.speed_mps
+        mask[i, :m] = True
+    return _Batch(lead=lead, gap_obs=gap, speed_obs=speed, mask=mask, gap0=gap[:, 0].copy(),
+                  speed0=speed[:, 0].copy())
+
+
+def _simulate_idm(params: IDMParams, batch: _Batch, dt_s: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    e, t = batch.lead.shape
+    gap, speed = np.empty((e, t)), np.empty((e, t))
+    g, v = batch.gap0.copy(), batch.speed0.copy()
+    gap[:, 0], speed[:, 0] = g, v
+    for k in range(t - 1):
+        g, v, _ = idm_step(params, g, v, batch.lead[:, k], dt_s)
+        gap[:, k + 1], speed[:, k + 1] = g, v
+    return gap, speed
+
+
+def simulate_idm(params: IDMParams, events: Sequence[EventLike], *, dt_s: float = 0.1
+                 ) -> list[Replay]:
+    """IDM followers behind the recorded leaders of several events, simulated as one batch."""
+    batch = _batch(events)
+    gap, speed = _simulate_idm(params, batch, dt_s)
+    return [Replay(event_id=int(ev.event_id), gap_m=gap[i, :len(ev.gap_m)].copy(),
+                   speed_mps=speed[i, :len(ev.gap_m)].copy()) for i, ev in enumerate(events)]
+
+
+@dataclass(frozen=True)
+class IDMCalibration:
+    """IDM parameters calibrated on spacing (least squares) and the training error figures."""
+
+    params: IDMParams
+    train: ErrorFigures
+    n_events: int
+    n_evaluations: int
+    calibration_time_s: float
+    message: str
+
+
+def calibrate_idm(events: Sequence[EventLike], *, dt_s: float = 0.1, max_nfev: int = 100
+                  ) -> IDMCalibration:
+    """Fit a, b, s0, T, v0 by least squares on the pooled spacing error (module docstring)."""
+    if not events:
+        raise ValueError("no events to calibrate the IDM on")
+    t0 = time.perf_counter()
+    batch = _batch(events)
+    obs = batch.gap_obs[batch.mask]
+    norm = 1.0 / math.sqrt(obs.size)
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        gap, _ = _simulate_idm(_idm_params(theta), batch, dt_s)
+        out = (gap[batch.mask] - obs) * norm
+        return np.where(np.isfinite(out), out, 1e3)
+
+    res = least_squares(residual, IDM_START, bounds=(IDM_LOWER, IDM_UPPER), x_scale="jac",
+                        max_nfev=max_nfev, diff_step=1e-4)
+    params = _idm_params(res.x)
+    gap, speed = _simulate_idm(params, batch, dt_s)
+    train = error_figures(gap[batch.mask], obs, speed[batch.mask], batch.speed_obs[batch.mask])
+    return IDMCalibration(params=params, train=train, n_events=len(events),
+                          n_evaluations=int(res.nfev), calibration_time_s=time.perf_counter() - t0,
+                          message=str(res.message))
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """Held-out figures of the IRL human and the calibrated IDM (per event and pooled)."""
+
+    n_events: int
+    pooled_irl: ErrorFigures
+    pooled_idm: ErrorFigures
+    per_event: tuple[dict[str, Any], ...]
+    idm: IDMCalibration
+    heldout_mean_log_likelihood: float
+    heldout_n_windows: int
+    n_fallbacks: int
+    n_soft_steps: int
+    replay_time_s: float
+    options: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.n_events < 1 or len(self.per_event) != self.n_events:
+            raise ValueError("ValidationReport needs one per_event entry per held-out event")
+
+    def as_dict(self) -> dict[str, Any]:
+        p = self.idm.params
+        return {
+            "n_events": self.n_events,
+            "irl": self.pooled_irl.as_dict(),
+            "idm": self.pooled_idm.as_dict(),
+            "idm_params": {"max_accel_mps2": p.max_accel_mps2,
+                           "comfort_decel_mps2": p.comfort_decel_mps2,
+                           "standstill_gap_m": p.standstill_gap_m,
+                           "time_headway_s": p.time_headway_s,
+                           "desired_speed_mps": p.desired_speed_mps, "delta": p.delta},
+            "idm_train": self.idm.train.as_dict(),
+            "idm_calibration_events": self.idm.n_events,
+            "heldout_mean_log_likelihood": self.heldout_mean_log_likelihood,
+            "heldout_n_windows": self.heldout_n_windows,
+            "n_fallbacks": self.n_fallbacks,
+            "n_soft_steps": self.n_soft_steps,
+            "replay_time_s": self.replay_time_s,
+            "idm_calibration_time_s": self.idm.calibration_time_s,
+            "per_event": list(self.per_event),
+            "options": self.options,
+        }
+
+
+def validate(weights: HumanWeights, tau_h_s: float, train_events: Sequence[EventLike],
+             test_events: Sequence[EventLike], *, model: LongitudinalModel | None = None,
+             standstill_gap_m: float = DEFAULT_STANDSTILL_GAP_M,
+             abs_smoothing_m: float = DEFAULT_ABS_SMOOTHING_M,
+             max_steps: int | None = None) -> ValidationReport:
+    """Replay the fitted human and an IDM calibrated on ``train_events`` on ``test_events``."""
+    if not test_events:
+        raise ValueError("no held-out events to validate on")
+    model = model if model is not None else LongitudinalModel()
+    idm = calibrate_idm(train_events, dt_s=model.dt_s)
+    idm_runs = simulate_idm(idm.params, test_events, dt_s=model.dt_s)
+    t0 = time.perf_counter()
+    human_runs = [replay_human(e, weights, tau_h_s, model=model,
+                               standstill_gap_m=standstill_gap_m, max_steps=max_steps)
+                  for e in test_events]
+    replay_time = time.perf_counter() - t0
+    per_event: list[dict[str, Any]] = []
+    pooled: dict[str, list[list[np.ndarray]]] = {"irl": [[], [], [], []],
+                                                 "idm": [[], [], [], []]}
+    for event, human, idm_run in zip(test_events, human_runs, idm_runs, strict=True):
+        m = human.gap_m.size  # the IDM is scored on the same (possibly capped) samples
+        obs_gap = np.asarray(event.gap_m, float)[:m]
+        obs_speed = np.asarray(event.speed_mps, float)[:m]
+        row: dict[str, Any] = {"event_id": int(event.event_id), "n_samples": m,
+                               "n_fallbacks": human.n_fallbacks}
+        for name, run in (("irl", human), ("idm", idm_run)):
+            sim_gap, sim_speed = run.gap_m[:m], run.speed_mps[:m]
+            row[name] = error_figures(sim_gap, obs_gap, sim_speed, obs_speed).as_dict()
+            for store, value in zip(pooled[name], (sim_gap, obs_gap, sim_speed, obs_speed),
+                                    strict=True):
+                store.append(value)
+        per_event.append(row)
+    figures = {name: error_figures(*(np.concatenate(v) for v in parts))
+               for name, parts in pooled.items()}
+    windows = windows_from_events(test_events, model=model)
+    heldout = mean_log_likelihood(windows, weights, tau_h_s, model=model,
+                                  abs_smoothing_m=abs_smoothing_m,
+                                  standstill_gap_m=standstill_gap_m)
+    return ValidationReport(
+        n_events=len(test_events), pooled_irl=figures["irl"], pooled_idm=figures["idm"],
+        per_event=tuple(per_event), idm=idm, heldout_mean_log_likelihood=heldout,
+        heldout_n_windows=windows.n_windows,
+        n_fallbacks=sum(r.n_fallbacks for r in human_runs),
+        n_soft_steps=sum(r.n_soft for r in human_runs), replay_time_s=replay_time,
+        options={"max_steps": max_steps, "preview": "perfect (recorded leader speeds)",
+                 "padding": "last recorded leader speed"},
+    )

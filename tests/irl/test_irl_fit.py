@@ -1,0 +1,59 @@
+"""Fitting: recovery of known weights from the model's own likelihood, tau_H estimation."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from socialav.controllers.params import HumanWeights
+from socialav.irl.fit import estimate_tau_h, fit_weights
+from socialav.irl.synthetic import sample_demonstrations
+
+TRUE = HumanWeights(acceleration=10.0, desired_speed=0.5, relative_speed=5.0,
+                    relative_distance=3.0)
+
+
+def test_recovers_known_weights_within_10_percent() -> None:
+    # 300 windows drawn from N(u*, M(u*)^-1) (irl.synthetic) with known weights and tau_H.
+    windows = sample_demonstrations(TRUE, 1.0, 300, np.random.default_rng(2026))
+    result = fit_weights(windows, 1.0)
+    assert result.converged
+    assert result.n_windows == 300
+    for name, true in TRUE.as_dict().items():
+        got = result.weights.as_dict()[name]
+        assert abs(got - true) / true < 0.10, (name, got, true)
+    assert result.at_bound == ()
+
+
+def test_fit_rejects_bad_tau() -> None:
+    windows = sample_demonstrations(TRUE, 1.0, 5, np.random.default_rng(1))
+    with pytest.raises(ValueError, match="tau_h_s"):
+        fit_weights(windows, -1.0)
+
+
+@dataclass(frozen=True)
+class _Event:
+    event_id: int
+    gap_m: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    lead_speed_mps: np.ndarray
+    speed_limit_mps: np.ndarray
+
+
+def _event(gap: np.ndarray, speed: np.ndarray) -> _Event:
+    z = np.zeros_like(gap)
+    return _Event(1, gap, speed, z, speed, speed)
+
+
+def test_tau_h_is_a_low_percentile_of_time_headway() -> None:
+    speed = np.full(100, 10.0)
+    gap = np.linspace(10.0, 30.0, 100)  # time headways 1.0 .. 3.0 s
+    tau = estimate_tau_h([_event(gap, speed)])
+    assert tau == pytest.approx(np.percentile(gap / speed, 5.0))
+    # slow samples (<= 5 m/s) are ignored while faster ones exist
+    slow = _event(np.full(10, 1.0), np.full(10, 2.0))
+    assert estimate_tau_h([_event(gap, speed), slow]) == pytest.approx(tau)
+    with pytest.raises(ValueError, match="1 m/s"):
+        estimate_tau_h([_event(np.full(5, 3.0), np.zeros(5))])
