@@ -4,6 +4,13 @@ Every file is recognized (``auto``: by its header and column count) and parsed b
 is written; then all writes of the call happen in one transaction, so a bad file anywhere in
 the list leaves the database as it was. A file whose sha256 is already in ``sources`` is
 skipped ("unchanged"), so re-ingesting is idempotent.
+
+What lands where: ``sources`` (one row per input, with the ingest summary as JSON in
+``summary`` and the options in ``options``), ``trajectories`` (NGSIM raw only), ``events`` and
+``event_samples``. ``events.driver_id`` is the simulator driver's id for ``sim-demos`` and NULL
+for NGSIM events, whose follower is ``follower_id`` (unique within a source and its
+``period``/``location``). ``events.split`` is the pairs manifest's train/test split, NULL
+elsewhere.
 """
 
 from __future__ import annotations
@@ -91,10 +98,15 @@ def source_sha256(path: Path, kind: str) -> str:
     """Content hash of an input (for a pairs folder: the manifest and every listed pair)."""
     if kind == "ngsim-pairs":
         return ngsim_pairs.sha256(path)
+    if path.is_dir():
+        raise InputError(f"is a folder; only ngsim-pairs reads folders, not {kind}", path)
     digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
+    try:
+        with open(path, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", path) from exc
     return digest.hexdigest()
 
 
