@@ -1,0 +1,65 @@
+"""Validation pieces: error figures by hand, IDM calibration on IDM data, human replay."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from socialav.controllers.params import DEFAULT_HUMAN_WEIGHTS, IDMParams
+from socialav.irl.validate import calibrate_idm, error_figures, replay_human, simulate_idm
+
+
+@dataclass(frozen=True)
+class _Event:
+    event_id: int
+    gap_m: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    lead_speed_mps: np.ndarray
+    speed_limit_mps: np.ndarray
+
+
+def _leader(n: int, phase: float) -> np.ndarray:
+    t = np.arange(n) * 0.1
+    return 12.0 + 4.0 * np.sin(0.15 * t + phase)
+
+
+def _idm_events(params: IDMParams, n_events: int = 4, n: int = 400) -> list[_Event]:
+    leads = [_leader(n, p) for p in np.linspace(0.0, 3.0, n_events)]
+    seeds = [_Event(i, np.full(n, 20.0), np.full(n, lead[0]), np.zeros(n), lead,
+                    np.full(n, lead.max())) for i, lead in enumerate(leads)]
+    runs = simulate_idm(params, seeds)
+    return [_Event(e.event_id, r.gap_m, r.speed_mps, np.gradient(r.speed_mps, 0.1),
+                   e.lead_speed_mps, e.speed_limit_mps) for e, r in zip(seeds, runs, strict=True)]
+
+
+def test_error_figures_by_hand() -> None:
+    fig = error_figures(np.array([11.0, 9.0]), np.array([10.0, 10.0]), np.array([1.0, 1.0]),
+                        np.array([1.0, 3.0]))
+    assert fig.spacing_rmse_m == pytest.approx(1.0)
+    assert fig.speed_rmse_mps == pytest.approx(np.sqrt(2.0))
+    assert fig.nrmse == pytest.approx(0.1)  # 1 m over an RMS gap of 10 m
+    assert fig.n_samples == 2
+
+
+def test_idm_calibration_recovers_idm_data() -> None:
+    truth = IDMParams(max_accel_mps2=1.2, comfort_decel_mps2=1.8, standstill_gap_m=2.5,
+                      time_headway_s=1.3, desired_speed_mps=25.0)
+    cal = calibrate_idm(_idm_events(truth))
+    assert cal.train.spacing_rmse_m < 0.05
+    assert cal.params.time_headway_s == pytest.approx(1.3, rel=0.05)
+
+
+def test_human_replay_follows_a_smooth_leader() -> None:
+    n = 200
+    lead = _leader(n, 0.0)
+    event = _Event(1, np.full(n, 5.0 + 1.0 * 12.0), np.full(n, lead[0]), np.zeros(n), lead,
+                   np.full(n, lead.max()))
+    run = replay_human(event, DEFAULT_HUMAN_WEIGHTS, 1.0)
+    assert run.gap_m.shape == (n,)
+    assert run.n_fallbacks == 0
+    assert np.min(run.gap_m) >= 5.0 - 1e-3  # the human's constraint d_H >= d_s
+    capped = replay_human(event, DEFAULT_HUMAN_WEIGHTS, 1.0, max_steps=20)
+    assert capped.gap_m.shape == (21,)
+    np.testing.assert_allclose(capped.gap_m, run.gap_m[:21])
