@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 from socialav.controllers.params import HumanWeights
-from socialav.irl.fit import estimate_tau_h, fit_weights
+from socialav.irl.fit import FitOptions, estimate_tau_h, fit_weights
 from socialav.irl.synthetic import sample_demonstrations
 
 TRUE = HumanWeights(acceleration=10.0, desired_speed=0.5, relative_speed=5.0,
@@ -57,3 +57,15 @@ def test_tau_h_is_a_low_percentile_of_time_headway() -> None:
     assert estimate_tau_h([_event(gap, speed), slow]) == pytest.approx(tau)
     with pytest.raises(ValueError, match="1 m/s"):
         estimate_tau_h([_event(np.full(5, 3.0), np.zeros(5))])
+
+
+def test_multiple_starts_reach_the_same_optimum() -> None:
+    windows = sample_demonstrations(TRUE, 1.0, 60, np.random.default_rng(3))
+    one = fit_weights(windows, 1.0)
+    starts = ((0.0, 0.0, 0.0, 0.0), (3.0, -2.0, 1.0, 1.0))
+    many = fit_weights(windows, 1.0, options=FitOptions(starts=starts))
+    assert many.n_starts == 2
+    np.testing.assert_allclose(many.weights.as_array(), one.weights.as_array(), rtol=1e-3)
+    assert many.log_likelihood >= one.log_likelihood - 1e-6 * abs(one.log_likelihood)
+    with pytest.raises(ValueError, match="starts"):
+        FitOptions(starts=((0.0, 0.0, 0.0),))  # type: ignore[arg-type]
