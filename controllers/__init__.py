@@ -1,1 +1,21 @@
 """Pure numerics: vehicle model, human planner, AV controllers, IDM, closed loop, metrics."""
+
+from .av import AVPlan, EgoisticController
+from .human import HumanPlan, HumanPlanner
+from .model import LongitudinalModel
+from .params import (
+    DEFAULT_HUMAN_WEIGHTS,
+    DEFAULT_TAU_H_S,
+    AVParams,
+    HumanParams,
+    HumanWeights,
+    IDMParams,
+    VehicleParams,
+)
+from .stackelberg import StackelbergController
+
+__all__ = [
+    "AVParams", "AVPlan", "DEFAULT_HUMAN_WEIGHTS", "DEFAULT_TAU_H_S", "EgoisticController",
+    "HumanParams", "HumanPlan", "HumanPlanner", "HumanWeights", "IDMParams",
+    "LongitudinalModel", "StackelbergController", "VehicleParams",
+]

@@ -27,7 +27,10 @@ from .params import HumanParams
 
 @dataclass(frozen=True)
 class HumanPlan:
-    """A best response: inputs u (N,), states (N+1, 3) with row 0 the current state."""
+    """A best response: inputs u (N,), states (N+1, 3) with row 0 the current state.
+
+    ``status`` is "solved", "solved-soft" (the gap constraint had to be softened), or the
+    solver's failure status."""
 
     u: np.ndarray
     states: np.ndarray
@@ -118,7 +121,15 @@ class HumanQP:
         return float(sum(w[j] * c[j] @ c[j] for j in np.flatnonzero(SQUARED)))
 
 
-Backend = Literal["osqp", "cvxpy"]
+Backend = Literal["daqp", "osqp", "cvxpy"]
+# Curvature on the |.| slack so DAQP's Hessian is positive definite. It adds only
+# SLACK_CURVATURE * r_rd^2 to the cost (the slack sits on |r_rd| either way), which moves u_H by
+# about 1e-9 m/s^2 here; the solution is then polished exactly (curvature 0) on DAQP's active
+# set when that set passes the feasibility checks. If DAQP fails at this curvature (it can on
+# degenerate standstill steps), it is retried at SLACK_CURVATURE_RETRY.
+SLACK_CURVATURE = 1e-10
+SLACK_CURVATURE_RETRY = 1e-6
+SOFT_GAP_WEIGHT = 1e4
 
 
 class HumanPlanner:
@@ -126,21 +137,27 @@ class HumanPlanner:
 
     ``plan(human_state, lead_speed)`` takes the human's state [d, v, a] and the speed of the
     vehicle ahead over the horizon, v_AV[0..N] (N+1 values: v_AV[0] now, the rest the AV's
-    plan). ``backend="osqp"`` drives OSQP directly; ``"cvxpy"`` solves the same condensed
-    problem through cvxpy Parameters (DPP) with OSQP.
+    plan). ``backend="daqp"`` (default) solves the condensed QP with the dual active-set solver
+    DAQP (exact, and fast on the degenerate standstill steps where ADMM's tail is long);
+    ``"osqp"`` drives OSQP directly (Clarabel when OSQP hits its iteration cap); ``"cvxpy"``
+    solves the same problem through cvxpy Parameters (DPP) with OSQP.
     """
 
     def __init__(self, params: HumanParams, model: LongitudinalModel | None = None,
-                 backend: Backend = "osqp") -> None:
-        if backend not in ("osqp", "cvxpy"):
-            raise ValueError(f"backend must be 'osqp' or 'cvxpy', got {backend!r}")
+                 backend: Backend = "daqp") -> None:
+        if backend not in ("daqp", "osqp", "cvxpy"):
+            raise ValueError(f"backend must be 'daqp', 'osqp' or 'cvxpy', got {backend!r}")
         self.model = model if model is not None else LongitudinalModel()
         self.params = params
         self.qp = HumanQP(self.model, params)
         self.backend = backend
         n = self.model.horizon
         q0, lo0, hi0 = self.qp.vectors(np.array([20.0, 10.0, 0.0]), np.full(n + 1, 10.0))
-        self._osqp = qp.make_solver(self.qp.P, q0, self.qp.A, lo0, hi0)
+        self._h_dense = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE)])
+        self._h_retry = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE_RETRY)])
+        self._solver: qp.QPSolver | None = None
+        if backend == "osqp":
+            self._solver = qp.QPSolver(self.qp.P, self.qp.A, q0, lo0, hi0)
         self._cvx_problem: cp.Problem | None = None
         if backend == "cvxpy":
             self._build_cvxpy()
@@ -158,6 +175,17 @@ class HumanPlanner:
         self._z = z
         self._cvx_problem = cp.Problem(objective, constraints)
 
+    def _solve_soft(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                    ) -> tuple[np.ndarray, str, int]:
+        """Fallback when the hard problem is infeasible (e.g. the gap already a hair below d_s
+        behind a stopped AV): the gap rows d_H >= d_s become DAQP soft constraints.
+        Returns z and status "solved-soft"."""
+        n = self.model.horizon
+        soft = np.zeros(4 * n, dtype=bool)
+        soft[2 * n:3 * n] = True
+        res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi, soft_rows=soft)
+        return res.x, ("solved-soft" if res.ok else res.status), res.iterations
+
     def plan(self, human_state: np.ndarray, lead_speed: np.ndarray) -> HumanPlan:
         x0 = np.asarray(human_state, dtype=float).reshape(3)
         n = self.model.horizon
@@ -168,10 +196,19 @@ class HumanPlanner:
         lead = np.maximum(lead, 0.0)
         t0 = time.perf_counter()
         q, lo, hi = self.qp.vectors(x0, lead)
-        if self.backend == "osqp":
-            self._osqp.update(q=q, l=lo, u=hi)
-            res = qp.solve(self._osqp)
+        if self.backend != "cvxpy":
+            if self._solver is not None:
+                res, _ = self._solver.solve(q, lo, hi)
+            else:
+                res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi)
+                if not res.ok:
+                    res = qp.solve_dense(self._h_retry, q, self.qp.A, lo, hi)
+                if res.ok:
+                    res = qp.polish(self.qp.P, q, self.qp.A, lo, hi, res) or res
             z, y, status, iters = res.x, res.y, res.status, res.iterations
+            if not res.ok:
+                z, status, iters = self._solve_soft(q, lo, hi)
+                y = np.full(4 * n, np.nan)
         else:
             assert self._cvx_problem is not None
             self._q_par.value = q

@@ -29,8 +29,7 @@ VEHICLE_LENGTH_M = 5.0
 # limit (the exact equilibrium gap is then unbounded).
 IDM_EQUILIBRIUM_FLOOR = 0.05
 
-FALLBACK_CODES: tuple[str, ...] = ("", "soft-bounds", "previous-shifted", "egoistic",
-                                   "clipped-inaccurate")
+FALLBACK_CODES: tuple[str, ...] = ("", "soft-bounds", "previous-shifted", "egoistic", "brake")
 
 
 class AVController(Protocol):
@@ -137,7 +136,7 @@ def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner,
             hum_s[k] = time.perf_counter() - t0
             if np.all(np.isfinite(plan.u_human)):
                 br[k] = float(np.max(np.abs(response.u - plan.u_human)))
-        hum_ok[k] = response.status == "solved"
+        hum_ok[k] = response.status in ("solved", "solved-soft")
         u_av = float(plan.u_av[0])
         u_h = float(response.u[0]) if np.isfinite(response.u[0]) else -float(speed[k, 1] > 0) * 8
         x_av_next = model.step(x_av, u_av, pv[k])

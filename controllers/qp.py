@@ -138,3 +138,82 @@ class QPSolver:
         if alt.ok:
             self._osqp.warm_start(x=alt.x, y=alt.y)
         return alt, "clarabel"
+
+
+DAQP_INF = 1e30
+SENSE_SOFT = 8
+
+
+def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+                n_simple: int = 0, soft_rows: np.ndarray | None = None) -> QPResult:
+    """min 1/2 x'Hx + f'x s.t. lo <= [x[:n_simple]; A x] <= hi by DAQP (dual active set).
+
+    H must be positive definite. The first ``n_simple`` entries of lo/hi are simple bounds on
+    x[:n_simple]; the rest belong to the rows of A. ``soft_rows`` (bool over those rows) marks
+    rows that DAQP may violate when the hard problem is infeasible. The dual y follows OSQP's
+    convention over [simple bounds; rows]: y > 0 on an active upper bound.
+    """
+    import daqp
+
+    lo_ = np.where(np.isfinite(lo), lo, -DAQP_INF)
+    hi_ = np.where(np.isfinite(hi), hi, DAQP_INF)
+    sense = np.zeros(lo_.shape[0], dtype=np.int32)
+    if soft_rows is not None:
+        sense[n_simple:][soft_rows] = SENSE_SOFT
+    x, _, flag, info = daqp.solve(
+        np.array(h, dtype=float, order="C"), np.array(f, dtype=float), np.array(a, dtype=float,
+                                                                                 order="C"),
+        hi_, lo_, sense, eps_prox=0.0)
+    status = "solved" if flag in (1, 2) else ("infeasible" if flag == -1 else f"daqp-{flag}")
+    return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
+                    status=status, iterations=int(info["iterations"]), polished=False)
+
+
+def equality_kkt(p: np.ndarray, q: np.ndarray, a_w: np.ndarray, b_w: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Solve min 1/2 x'Px + q'x s.t. A_W x = b_W through its KKT system; returns (x, y_W)."""
+    n = p.shape[0]
+    m = a_w.shape[0]
+    kkt = np.zeros((n + m, n + m))
+    kkt[:n, :n] = p
+    kkt[:n, n:] = a_w.T
+    kkt[n:, :n] = a_w
+    sol = np.linalg.solve(kkt, np.concatenate([-q, b_w]))
+    return sol[:n], sol[n:]
+
+
+def polish(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+           guess: QPResult, tol: float = 1e-9) -> QPResult | None:
+    """Re-solve exactly on the active set of an approximate solution and keep the result only
+    if it is primal and dual feasible; None otherwise. Two guesses of the active set are
+    tried: the rows with nonzero duals, then the rows the primal touches (within 1e-7)."""
+    ax = a @ guess.x
+    near = 1e-7 * (1.0 + np.abs(ax))
+    candidates = [(guess.y > 0, guess.y < 0),
+                  (np.isfinite(hi) & (hi - ax <= near), np.isfinite(lo) & (ax - lo <= near))]
+    for upper, lower in candidates:
+        lower = lower & ~upper
+        out = _polish_on(p, q, a, lo, hi, upper, lower, tol, guess.iterations)
+        if out is not None:
+            return out
+    return None
+
+
+def _polish_on(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               upper: np.ndarray, lower: np.ndarray, tol: float, iterations: int
+               ) -> QPResult | None:
+    active = upper | lower
+    b = np.where(upper, hi, lo)[active]
+    try:
+        x, y_w = equality_kkt(p, q, a[active], b)
+    except np.linalg.LinAlgError:
+        return None
+    y = np.zeros(a.shape[0])
+    y[active] = y_w
+    ax = a @ x
+    scale = 1.0 + float(np.abs(q).max(initial=0.0))
+    if np.any(ax < lo - tol * scale) or np.any(ax > hi + tol * scale):
+        return None
+    if np.any(y[upper] < -tol * scale) or np.any(y[lower] > tol * scale):
+        return None
+    return QPResult(x=x, y=y, status="solved", iterations=iterations, polished=True)
