@@ -8,6 +8,7 @@ from typing import Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -23,21 +24,26 @@ def _table(report: FitIRLReport) -> Table:
     table.add_column("value", justify="right")
     for name, value in d["weights"].items():
         table.add_row(f"w {name}", f"{value:.5g}")
-    table.add_row("tau_H [s]", f"{d['tau_h_s']:.3f}" + (" (estimated)" if d["tau_h_estimated"]
-                                                         else ""))
-    table.add_row("windows (train events)", f"{d['n_windows']} ({d['n_train_events']})")
-    table.add_row("log-likelihood (per window)",
-                  f"{d['log_likelihood']:.1f} ({d['mean_log_likelihood']:.3f})")
-    table.add_row("fit time [s]", f"{d['optimizer']['fit_time_s']:.2f}")
+    # row labels carry units in brackets, which rich would read as markup
+    label_rows: list[tuple[str, str]] = []
+    label_rows.append(("tau_H [s]", f"{d['tau_h_s']:.3f}"
+                       + (" (estimated)" if d["tau_h_estimated"] else "")))
+    label_rows.append(("windows (train events)", f"{d['n_windows']} ({d['n_train_events']})"))
+    label_rows.append(("log-likelihood (per window)",
+                       f"{d['log_likelihood']:.1f} ({d['mean_log_likelihood']:.3f})"))
+    label_rows.append(("fit time [s]", f"{d['optimizer']['fit_time_s']:.2f}"))
     v: dict[str, Any] | None = d["validation"]
     if v is not None:
-        table.add_row("held-out events / rule", f"{v['n_events']} / {d['split_rule']}")
-        table.add_row("held-out log-lik per window", f"{v['heldout_mean_log_likelihood']:.3f}")
+        label_rows.append(("held-out events / rule", f"{v['n_events']} / {d['split_rule']}"))
+        label_rows.append(("held-out log-lik per window",
+                           f"{v['heldout_mean_log_likelihood']:.3f}"))
         for label, key, unit in (("spacing RMSE", "spacing_rmse_m", "m"),
                                  ("speed RMSE", "speed_rmse_mps", "m/s"),
                                  ("spacing NRMSE", "nrmse", "-")):
-            table.add_row(f"{label} [{unit}] IRL / IDM",
-                          f"{v['irl'][key]:.3f} / {v['idm'][key]:.3f}")
+            label_rows.append((f"{label} [{unit}] IRL / IDM",
+                               f"{v['irl'][key]:.3f} / {v['idm'][key]:.3f}"))
+    for label, value in label_rows:
+        table.add_row(escape(label), escape(value))
     return table
 
 
