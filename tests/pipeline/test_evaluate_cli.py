@@ -1,0 +1,81 @@
+"""`socialav evaluate`: the JSON contract on a short PV profile, and bad PV CSV input."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from socialav.pipeline.cli import app
+from socialav.pipeline.evaluate import parse_svo_list
+
+
+def _profile(path: Path, seconds: float = 20.0) -> Path:
+    t = np.arange(0, seconds + 1e-9, 0.1)
+    v = 12.0 + 3.0 * np.sin(t / 4.0)
+    path.write_text("t_s,speed_mps\n" + "\n".join(f"{a:.1f},{b:.4f}" for a, b in zip(t, v)))
+    return path
+
+
+def test_evaluate_json_contract(tmp_path: Path) -> None:
+    db = tmp_path / "e.duckdb"
+    csv = _profile(tmp_path / "pv.csv")
+    res = CliRunner().invoke(app, ["evaluate", "--svo", "0,pi/4", "--json", "--db", str(db),
+                                   "--pv-csv", str(csv), "--no-record", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert [r["svo"] for r in doc["runs"]] == pytest.approx([0.0, math.pi / 4])
+    for run in doc["runs"]:
+        assert set(run["vehicles"]) == {"AV", "HV0", "HV1", "HV2", "HV3"}
+        for v in run["vehicles"].values():
+            assert math.isfinite(v["mean_gap_m"]) and v["mean_gap_m"] > 0
+            assert math.isfinite(v["mean_time_headway_s"])
+        assert all(g > 0 for g in run["min_gap_m"].values())
+        assert run["min_gap_m"]["AV"] >= 5.0 - 1e-6
+        assert {"median_step_ms", "p99_step_ms", "fallbacks", "max_br_error"} <= set(run["solver"])
+        assert math.isfinite(run["traffic"]["mean_gap_m"])
+
+
+def test_svo_list_parsing() -> None:
+    assert parse_svo_list("0,pi/12,pi/6,pi/4") == pytest.approx(
+        [0.0, math.pi / 12, math.pi / 6, math.pi / 4])
+    assert parse_svo_list("0.5") == [0.5]
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("time,speed_mps\n0,1\n0.1,2\n", "missing required column"),
+    ("t_s,speed_mps\n0,1\n0.1,-2\n", "negative speed"),
+    ("t_s,speed_mps\n0,1\n0.1,fast\n", "non-numeric"),
+])
+def test_bad_pv_profile_csv(tmp_path: Path, content: str, needle: str) -> None:
+    csv = tmp_path / "bad.csv"
+    csv.write_text(content)
+    res = CliRunner().invoke(app, ["evaluate", "--svo", "0", "--db", str(tmp_path / "x.duckdb"),
+                                   "--pv-csv", str(csv), "--no-record"])
+    assert res.exit_code == 2
+    assert needle in res.stderr and str(csv) in res.stderr
+    assert "Traceback" not in res.output
+    assert not (tmp_path / "x.duckdb").exists()
+
+
+@pytest.mark.parametrize("svo", ["1.0", "pi/3", "abc", "0,,pi/4"])
+def test_bad_svo(tmp_path: Path, svo: str) -> None:
+    res = CliRunner().invoke(app, ["evaluate", "--svo", svo, "--db", str(tmp_path / "x.duckdb"),
+                                   "--no-record"])
+    assert res.exit_code == 2
+    assert "--svo" in res.stderr
+
+
+def test_commute_profile_is_drivable() -> None:
+    from socialav.pipeline.scenarios import check_drivable, commute_profile
+
+    pv = commute_profile()
+    check_drivable(pv)
+    assert 5500 <= pv.shape[0] <= 6500
+    assert pv.max() == pytest.approx(30.0)
+    assert np.mean(pv > 26.0) > 0.3   # highway cruising near 29 m/s
+    assert np.sum((pv[1:] == 0) & (pv[:-1] > 0)) >= 4   # urban stops
