@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
-
 from socialav.controllers.loop import FOLLOWERS
 from socialav.pipeline.evaluate import RunConfig, RunResult, Scenario, run_scenario
 from socialav.pipeline.recording import record_run, recording_filename
