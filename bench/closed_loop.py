@@ -13,12 +13,11 @@ import argparse
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
-
 from socialav.controllers import EgoisticController, HumanParams, HumanPlanner, IDMParams
 from socialav.controllers.loop import simulate
 from socialav.controllers.metrics import compute_metrics
 from socialav.pipeline.scenarios import commute_profile
+from threadpoolctl import threadpool_limits
 
 
 def main() -> None:
@@ -44,7 +43,8 @@ def main() -> None:
         h_ms = trace.human_step_s * 1e3
         m = compute_metrics(trace)
         min_gap = min(v.min_gap_m for v in m.vehicles.values())
-        print(f"{backend:12s} {total:8.2f} {np.median(av_ms):10.3f} {np.percentile(av_ms, 99):10.3f}"
+        print(f"{backend:12s} {total:8.2f} {np.median(av_ms):10.3f}"
+              f" {np.percentile(av_ms, 99):10.3f}"
               f" {np.median(h_ms):11.3f} {np.percentile(h_ms, 99):11.3f}"
               f" {trace.n_steps * 0.1 / total:10.1f} {min_gap:10.2f}")
 

@@ -16,9 +16,8 @@ def idm_acceleration(params: IDMParams, gap_m: float | np.ndarray, speed_mps: fl
     s = np.maximum(np.asarray(gap_m, dtype=float), 1e-3)
     dv = v - np.asarray(lead_speed_mps, dtype=float)
     p = params
-    s_star = p.standstill_gap_m + np.maximum(
-        0.0, v * p.time_headway_s + v * dv / (2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2))
-    )
+    brake_scale = 2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)
+    s_star = p.standstill_gap_m + np.maximum(0.0, v * p.time_headway_s + v * dv / brake_scale)
     return np.asarray(
         p.max_accel_mps2 * (1.0 - (v / p.desired_speed_mps) ** p.delta - (s_star / s) ** 2)
     )

@@ -15,6 +15,7 @@ from ..controllers.params import DEFAULT_HUMAN_WEIGHTS, DEFAULT_TAU_H_S
 from .errors import SocialAVError
 from .evaluate import (
     PAPER_SVO,
+    RecordHook,
     RunConfig,
     parse_svo_list,
     resolve_scenarios,
@@ -38,7 +39,8 @@ def _table(doc: dict) -> str:
         t = run["traffic"]
         lines.append(f"  {'traffic':8s} {t['mean_gap_m']:11.2f} {t['mean_time_headway_s']:11.3f}")
         br = s["max_br_error"]
-        lines.append(f"  solver: median {s['median_step_ms']:.2f} ms, p99 {s['p99_step_ms']:.2f} ms,"
+        lines.append(f"  solver: median {s['median_step_ms']:.2f} ms,"
+                     f" p99 {s['p99_step_ms']:.2f} ms,"
                      f" fallbacks {s['fallbacks']}, max br_error "
                      f"{'n/a' if br is None else f'{br:.1e}'}")
         if run["rrd"]:
@@ -77,18 +79,15 @@ def register(app: typer.Typer) -> None:
                                                             DEFAULT_TAU_H_S, None)
             configs = [RunConfig(svo=a, weights=weights, tau_h_s=tau_h, fit_id=fit_id)
                        for a in angles]
-            hook = None
+            hook: RecordHook | None = None
             record_dir = None
             if not no_record:
-                try:
-                    from .recording import record_run
-                except ImportError:
-                    record_run = None
-                if record_run is not None:
-                    hook = record_run
-                    record_dir = record if record is not None else db.resolve().parent / \
-                        "recordings"
-                    record_dir.mkdir(parents=True, exist_ok=True)
+                from .recording import record_run
+
+                hook = record_run
+                record_dir = record if record is not None else db.resolve().parent / \
+                    "recordings"
+                record_dir.mkdir(parents=True, exist_ok=True)
             n_workers = workers if workers > 0 else (os.cpu_count() or 1)
             total = len(scenarios) * len(configs)
 

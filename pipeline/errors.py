@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 class SocialAVError(Exception):
-    """A user-facing error: the message says what is wrong and, where there is one, with which file."""
+    """A user-facing error: what is wrong and, where there is one, with which file."""
 
     exit_code = 2
 

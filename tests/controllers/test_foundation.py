@@ -8,7 +8,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
-
 from socialav.controllers import (
     DEFAULT_HUMAN_WEIGHTS,
     AVParams,

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import numpy as np
-from threadpoolctl import threadpool_limits
-
 from socialav.controllers import EgoisticController, HumanParams, HumanPlanner, IDMParams
 from socialav.controllers.loop import initial_state, simulate
 from socialav.controllers.metrics import compute_metrics
 from socialav.controllers.params import AVParams
 from socialav.pipeline.scenarios import commute_profile
+from threadpoolctl import threadpool_limits
 
 
 def test_commute_run_is_collision_free_and_within_bounds() -> None:

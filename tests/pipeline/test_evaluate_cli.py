@@ -8,16 +8,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
-
 from socialav.pipeline.cli import app
 from socialav.pipeline.evaluate import parse_svo_list
+from typer.testing import CliRunner
 
 
 def _profile(path: Path, seconds: float = 20.0) -> Path:
     t = np.arange(0, seconds + 1e-9, 0.1)
     v = 12.0 + 3.0 * np.sin(t / 4.0)
-    path.write_text("t_s,speed_mps\n" + "\n".join(f"{a:.1f},{b:.4f}" for a, b in zip(t, v)))
+    rows = "\n".join(f"{a:.1f},{b:.4f}" for a, b in zip(t, v, strict=True))
+    path.write_text("t_s,speed_mps\n" + rows)
     return path
 
 
