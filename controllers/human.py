@@ -130,6 +130,10 @@ Backend = Literal["daqp", "osqp", "cvxpy"]
 SLACK_CURVATURE = 1e-10
 SLACK_CURVATURE_RETRY = 1e-6
 SOFT_GAP_WEIGHT = 1e4
+# DAQP's primal tolerance for the human QP. Its default (1e-6 m) is too loose here: with the gap
+# row active at k = 1, u_H[0] enters d_H[1] with a coefficient of about 3.5e-4, so a 1e-6 m
+# violation moves u_H[0] by about 3e-3 m/s^2.
+PRIMAL_TOL = 1e-10
 
 
 class HumanPlanner:
@@ -200,7 +204,10 @@ class HumanPlanner:
             if self._solver is not None:
                 res, _ = self._solver.solve(q, lo, hi)
             else:
-                res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi)
+                res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi, primal_tol=PRIMAL_TOL)
+                if not res.ok:
+                    res = qp.solve_dense(self._h_retry, q, self.qp.A, lo, hi,
+                                         primal_tol=PRIMAL_TOL)
                 if not res.ok:
                     res = qp.solve_dense(self._h_retry, q, self.qp.A, lo, hi)
                 if res.ok:

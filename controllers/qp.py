@@ -145,13 +145,15 @@ SENSE_SOFT = 8
 
 
 def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                n_simple: int = 0, soft_rows: np.ndarray | None = None) -> QPResult:
+                n_simple: int = 0, soft_rows: np.ndarray | None = None,
+                primal_tol: float = 1e-6) -> QPResult:
     """min 1/2 x'Hx + f'x s.t. lo <= [x[:n_simple]; A x] <= hi by DAQP (dual active set).
 
     H must be positive definite. The first ``n_simple`` entries of lo/hi are simple bounds on
     x[:n_simple]; the rest belong to the rows of A. ``soft_rows`` (bool over those rows) marks
     rows that DAQP may violate when the hard problem is infeasible. The dual y follows OSQP's
-    convention over [simple bounds; rows]: y > 0 on an active upper bound.
+    convention over [simple bounds; rows]: y > 0 on an active upper bound. ``primal_tol`` is
+    DAQP's primal feasibility tolerance (its default 1e-6; the bilevel pieces need tighter).
     """
     import daqp
 
@@ -163,7 +165,7 @@ def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
     x, _, flag, info = daqp.solve(
         np.array(h, dtype=float, order="C"), np.array(f, dtype=float), np.array(a, dtype=float,
                                                                                  order="C"),
-        hi_, lo_, sense, eps_prox=0.0)
+        hi_, lo_, sense, eps_prox=0.0, primal_tol=primal_tol)
     status = "solved" if flag in (1, 2) else ("infeasible" if flag == -1 else f"daqp-{flag}")
     return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
                     status=status, iterations=int(info["iterations"]), polished=False)

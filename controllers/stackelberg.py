@@ -37,24 +37,26 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import qp
-from .av import AVPlan, AVQP, EgoisticController, solve_av_qp, speed_cap
+from .av import AVQP, AVPlan, EgoisticController, speed_cap
 from .human import HumanPlan, HumanPlanner, HumanQP
 from .model import LongitudinalModel
 from .params import AVParams, HumanParams, HumanWeights
 
 MAX_PIECE_ITERATIONS = 12
-DUAL_TOL = 1e-9      # |y| above this marks a human row active
-BIND_TOL = 1e-9      # a region-row multiplier above this (relative) binds
+BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
+REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
+ACTIVE_TOL = 1e-8    # primal activity tolerance when reading a pattern off a best response
 
 
 @dataclass(frozen=True)
 class PieceMaps:
-    """Affine maps of one piece: z_H = z0 + Z u, y = y0 + Y u, v_H = vh0 + Vh u."""
+    """Affine maps of one piece: u_H = x0 + X u, eliminated multipliers mu = mu0 + M u,
+    v_H = vh0 + Vh u (eq. 19 KKT with the |.| slack eliminated)."""
 
-    z0: np.ndarray
-    Z: np.ndarray
-    y0: np.ndarray
-    Y: np.ndarray
+    x0: np.ndarray
+    X: np.ndarray
+    mu0: np.ndarray
+    M: np.ndarray
     vh0: np.ndarray
     Vh: np.ndarray
 
@@ -91,8 +93,24 @@ class StackelbergController:
             jac = [np.nan_to_num(np.column_stack([c[i] - base[i] for c in cols]), nan=0.0)
                    for i in range(3)]
         self._jq, self._jlo, self._jhi = jac
+        # Condensed human blocks in u_H: Puu, the |.| residual rows R3 (r = R3 u_H + c3), the
+        # gap rows Gd and speed rows Gv (human.py row layout).
+        self._puu = self.hqp.P[:n, :n].copy()
+        self._r3 = self.hqp.R[3].copy()
+        self._gd_h = self.hqp.A[2 * n:3 * n, :n].copy()
+        self._gvh = self.hqp.A[3 * n:, :n].copy()
+        self._w_rd = float(self.human_params.weights.relative_distance)
+        self._lu = np.vstack([np.zeros((1, n)), self._gv_av])   # lead = l0 + Lu u
+        # Jacobians in u of the human's vectors (lead = l0 + Lu u): q_u, c3, gap lo, v lo/hi
+        self._jq_u = self._jq[:n] @ self._lu
+        self._jc3_u = self._jlo[:n] @ self._lu
+        self._jgap_u = self._jlo[2 * n:3 * n] @ self._lu
+        self._jvlo_u = self._jlo[3 * n:] @ self._lu
+        self._jvhi_u = self._jhi[3 * n:] @ self._lu
+        self._lam_lu = self._lam_v_h @ self._lu[:n]
         self._pattern: np.ndarray | None = None
         self._previous: np.ndarray | None = None
+        self._last_pv = np.zeros(n)
 
     def reset(self) -> None:
         """Forget the warm start (previous pattern and plan)."""
@@ -100,77 +118,149 @@ class StackelbergController:
         self._previous = None
 
     # ------------------------------------------------------------------ pieces
-    def _lead(self, av_x0: np.ndarray, pv_speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """lead = l0 + Lu u: the AV's speeds v_AV[0..N] as an affine function of u."""
-        n = self.model.horizon
+    def _lead0(self, av_x0: np.ndarray, pv_speed: np.ndarray) -> np.ndarray:
+        """l0 of lead = l0 + Lu u: the AV's speeds v_AV[0..N] at u = 0."""
         free_v = self.avqp.free_response(av_x0, pv_speed)[:, 1]
-        l0 = np.concatenate([[av_x0[1]], free_v])
-        lu = np.vstack([np.zeros((1, n)), self._gv_av])
-        return l0, lu
+        return np.concatenate([[av_x0[1]], free_v])
 
-    def _piece(self, side: np.ndarray, h_x0: np.ndarray, l0: np.ndarray, lu: np.ndarray,
+    @staticmethod
+    def _normalize(side: np.ndarray, n: int) -> np.ndarray:
+        """Every |.| slack needs at least one of its two rows active (w_rd > 0)."""
+        side = side.copy()
+        none = (side[:n] == 0) & (side[n:2 * n] == 0)
+        side[:n][none] = -1
+        side[:2 * n][side[:2 * n] > 0] = -1     # the slack rows have lower bounds only
+        return side
+
+    def _piece(self, side: np.ndarray, h_x0: np.ndarray, l0: np.ndarray,
                hvec: tuple[np.ndarray, np.ndarray, np.ndarray]) -> PieceMaps | None:
+        """Eliminate the human's KKT equalities for the pattern ``side`` (eq. 19).
+
+        With the slack s eliminated (s = r on row k, s = -r on row N+k, r = 0 when both are
+        active), the piece's problem in u_H is min 1/2 x'Puu x + (q_u + w_rd sum sigma_k R3[k])'x
+        s.t. E x = b, with E the biactive |.| rows, the active gap and speed rows. Its KKT
+        system [Puu E'; E 0][x; mu] = [-q; b] is solved once for the constant and all N
+        columns of u (q and b are affine in u through the AV's speeds)."""
         n = self.model.horizon
         q0, lo0, hi0 = hvec
-        act = side != 0
-        b0 = np.where(side > 0, hi0, lo0)[act]
-        jb = np.where((side > 0)[:, None], self._jhi, self._jlo)[act] @ lu
-        p, a = self.hqp.P, self.hqp.A
-        nz, m = p.shape[0], int(act.sum())
-        kkt = np.zeros((nz + m, nz + m))
-        kkt[:nz, :nz] = p
-        kkt[:nz, nz:] = a[act].T
-        kkt[nz:, :nz] = a[act]
-        rhs = np.zeros((nz + m, 1 + n))
-        rhs[:nz, 0] = -q0
-        rhs[:nz, 1:] = -self._jq @ lu
-        rhs[nz:, 0] = b0
-        rhs[nz:, 1:] = jb
+        a_up = side[:n] < 0
+        a_dn = side[n:2 * n] < 0
+        bi = a_up & a_dn
+        sigma = np.where(bi, 0.0, np.where(a_up, 1.0, -1.0))
+        gap = side[2 * n:3 * n] < 0
+        vs = side[3 * n:]
+        v_act = vs != 0
+        c3 = lo0[:n]
+        qlin0 = q0[:n] + self._w_rd * (sigma @ self._r3)
+        qlin_u = self._jq_u + self._w_rd * (sigma @ self._r3) @ np.zeros((n, n))
+        qlin_u = self._jq_u
+        e = np.vstack([self._r3[bi], self._gd_h[gap], self._gvh[v_act]])
+        vb0 = np.where(vs > 0, hi0[3 * n:], lo0[3 * n:])[v_act]
+        vbu = np.where((vs > 0)[:, None], self._jvhi_u, self._jvlo_u)[v_act]
+        b0 = np.concatenate([-c3[bi], lo0[2 * n:3 * n][gap], vb0])
+        bu = np.vstack([-self._jc3_u[bi], self._jgap_u[gap], vbu])
+        m = e.shape[0]
+        kkt = np.zeros((n + m, n + m))
+        kkt[:n, :n] = self._puu
+        kkt[:n, n:] = e.T
+        kkt[n:, :n] = e
+        rhs = np.empty((n + m, 1 + n))
+        rhs[:n, 0] = -qlin0
+        rhs[:n, 1:] = -qlin_u
+        rhs[n:, 0] = b0
+        rhs[n:, 1:] = bu
         try:
             sol = np.linalg.solve(kkt, rhs)
         except np.linalg.LinAlgError:
             return None
         if not np.all(np.isfinite(sol)):
             return None
-        y0 = np.zeros(4 * n)
-        y_u = np.zeros((4 * n, n))
-        y0[act] = sol[nz:, 0]
-        y_u[act] = sol[nz:, 1:]
-        z0, z_u = sol[:nz, 0], sol[:nz, 1:]
+        x0, x_u = sol[:n, 0], sol[:n, 1:]
         # v_H = Phi_v x0 + Gam_v u_H + Lam_v lead[:N]
-        vh0 = self._phi_v_h @ h_x0 + self._gam_v_h @ z0[:n] + self._lam_v_h @ l0[:n]
-        vh_u = self._gam_v_h @ z_u[:n] + self._lam_v_h @ lu[:n]
-        return PieceMaps(z0=z0, Z=z_u, y0=y0, Y=y_u, vh0=vh0, Vh=vh_u)
+        vh0 = self._phi_v_h @ h_x0 + self._gam_v_h @ x0 + self._lam_v_h @ l0[:n]
+        vh_u = self._gam_v_h @ x_u + self._lam_lu
+        return PieceMaps(x0=x0, X=x_u, mu0=sol[n:, 0], M=sol[n:, 1:], vh0=vh0, Vh=vh_u)
 
-    def _region(self, side: np.ndarray, maps: PieceMaps, lu: np.ndarray,
+    def _region(self, side: np.ndarray, maps: PieceMaps,
                 hvec: tuple[np.ndarray, np.ndarray, np.ndarray]
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Rows R, bounds lo, hi of the piece's region in u, and each row's human index
-        (encoded: +i+1 for a primal row of inactive i, -(i+1) for a multiplier row of active i)."""
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The piece's region lo <= R u <= hi (unit-norm rows): inactive rows feasible and
+        eliminated multipliers of the right sign. Returns R, lo, hi and, per row, the human row
+        index and the new side of that row when the lower / upper end binds (``flip_lo``,
+        ``flip_hi`` packed as columns [index, side_lo, side_hi])."""
+        n = self.model.horizon
         _, lo0, hi0 = hvec
-        a = self.hqp.A
-        inactive = side == 0
-        az0 = a[inactive] @ maps.z0
-        az_u = a[inactive] @ maps.Z
-        # lo(u) <= A z(u) <= hi(u), with lo(u) = lo0 + Jlo Lu u (same for hi)
-        rows_lo = az_u - (self._jlo[inactive] @ lu)
-        rows_hi = az_u - (self._jhi[inactive] @ lu)
-        lo_fin = np.isfinite(lo0[inactive])
-        hi_fin = np.isfinite(hi0[inactive])
-        idx_in = np.flatnonzero(inactive)
-        blocks = [rows_lo[lo_fin], rows_hi[hi_fin]]
-        lows = [lo0[inactive][lo_fin] - az0[lo_fin], np.full(int(hi_fin.sum()), -np.inf)]
-        highs = [np.full(int(lo_fin.sum()), np.inf), hi0[inactive][hi_fin] - az0[hi_fin]]
-        tags = [idx_in[lo_fin] + 1, idx_in[hi_fin] + 1]
-        # multiplier signs: lower-active y <= 0, upper-active y >= 0
-        low_act = np.flatnonzero(side < 0)
-        up_act = np.flatnonzero(side > 0)
-        blocks += [maps.Y[low_act], maps.Y[up_act]]
-        lows += [np.full(low_act.size, -np.inf), -maps.y0[up_act]]
-        highs += [-maps.y0[low_act], np.full(up_act.size, np.inf)]
-        tags += [-(low_act + 1), -(up_act + 1)]
-        return (np.vstack(blocks), np.concatenate(lows), np.concatenate(highs),
-                np.concatenate(tags))
+        a_up = side[:n] < 0
+        a_dn = side[n:2 * n] < 0
+        bi = a_up & a_dn
+        gap = side[2 * n:3 * n] < 0
+        vs = side[3 * n:]
+        v_act = vs != 0
+        ks = np.arange(n)
+        inf = np.inf
+        rows: list[np.ndarray] = []
+        los: list[np.ndarray] = []
+        his: list[np.ndarray] = []
+        tags: list[np.ndarray] = []
+
+        def add(r: np.ndarray, lo: np.ndarray, hi: np.ndarray, idx: np.ndarray,
+                s_lo: np.ndarray | int, s_hi: np.ndarray | int) -> None:
+            if r.shape[0]:
+                rows.append(r)
+                los.append(lo)
+                his.append(hi)
+                tags.append(np.column_stack([idx, np.broadcast_to(s_lo, idx.shape),
+                                             np.broadcast_to(s_hi, idx.shape)]))
+
+        # |.| residual r = R3 x + c3 at single-active k: s = r needs r >= 0, s = -r needs r <= 0
+        r0 = self._r3 @ maps.x0 + lo0[:n]
+        r_u = self._r3 @ maps.X + self._jc3_u
+        up1 = a_up & ~bi
+        dn1 = a_dn & ~bi
+        # binding r >= 0 on row k's piece: row N+k joins (biactive)
+        add(r_u[up1], -r0[up1], np.full(int(up1.sum()), inf), n + ks[up1], -1, 0)
+        add(r_u[dn1], np.full(int(dn1.sum()), -inf), -r0[dn1], ks[dn1], 0, -1)
+        # eliminated multipliers: order of E = [biactive |.|, active gap, active speed]
+        nb, ng = int(bi.sum()), int(gap.sum())
+        w = self._w_rd
+        # biactive: -w_rd <= mu <= w_rd; mu = w_rd drops row N+k, mu = -w_rd drops row k
+        add(maps.M[:nb], -w - maps.mu0[:nb], w - maps.mu0[:nb], ks[bi], 0, 0)
+        # which row leaves is told by the side that binds: encode as negative index marker
+        tags_bi = len(tags) - 1 if nb else -1
+        # gap: inactive d_H >= d_s; active mu <= 0
+        gi = ~gap
+        d0 = self._gd_h[gi] @ maps.x0 - lo0[2 * n:3 * n][gi]
+        d_u = self._gd_h[gi] @ maps.X - self._jgap_u[gi]
+        add(d_u, -d0, np.full(d0.shape[0], inf), 2 * n + ks[gi], -1, 0)
+        add(maps.M[nb:nb + ng], np.full(ng, -inf), -maps.mu0[nb:nb + ng], 2 * n + ks[gap], 0,
+            0)
+        # speed: inactive v_min <= v <= v_max; active lower mu <= 0, active upper mu >= 0
+        vi = ~v_act
+        v0 = self._gvh[vi] @ maps.x0
+        v_u = self._gvh[vi] @ maps.X
+        add(v_u - self._jvlo_u[vi], lo0[3 * n:][vi] - v0, np.full(v0.shape[0], inf),
+            3 * n + ks[vi], -1, 0)
+        add(v_u - self._jvhi_u[vi], np.full(v0.shape[0], -inf), hi0[3 * n:][vi] - v0,
+            3 * n + ks[vi], 0, 1)
+        mv = maps.M[nb + ng:]
+        mv0 = maps.mu0[nb + ng:]
+        vsa = vs[v_act]
+        add(mv, np.where(vsa > 0, -mv0, -inf), np.where(vsa > 0, inf, -mv0),
+            3 * n + ks[v_act], 0, 0)
+        r = np.vstack(rows)
+        lo = np.concatenate(los)
+        hi = np.concatenate(his)
+        tag = np.vstack(tags).astype(int)
+        if tags_bi >= 0:
+            # biactive rows: lower end binding (mu = -w_rd) -> row k leaves (tag index k),
+            # upper end (mu = w_rd) -> row N+k leaves; mark with side 0 on the right row
+            first = sum(t.shape[0] for t in tags[:tags_bi])
+            sl = slice(first, first + nb)
+            tag[sl, 0] = ks[bi]
+            tag[sl, 1] = 0
+            tag[sl, 2] = 2      # special: upper binding clears row N+k
+        norm = np.maximum(np.linalg.norm(r, axis=1), 1e-300)
+        return r / norm[:, None], lo / norm, hi / norm, tag, norm
 
     def _upper_cost(self, maps: PieceMaps, ce: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Hessian and linear term of cos(phi) C_e + sin(phi) C_c in u for this piece."""
@@ -183,9 +273,13 @@ class StackelbergController:
             q = q - 2.0 * s * maps.Vh.T @ resid0
         return h, q
 
-    def _side_from_duals(self, y: np.ndarray) -> np.ndarray:
-        scale = 1.0 + self.human_params.weights.as_array().max()
-        return np.where(y > DUAL_TOL * scale, 1, np.where(y < -DUAL_TOL * scale, -1, 0))
+    def _piece_cost(self, maps: PieceMaps, ce: np.ndarray, u: np.ndarray) -> float:
+        """The bilevel cost (eq. 7) at u inside a piece, constants included."""
+        r = self.avqp.Re @ u + ce
+        c_e = float(r @ r + self.params.input_weight * u @ u)
+        vh = maps.vh0 + maps.Vh @ u
+        c_c = float(np.sum((self.human_params.speed_limit_mps - vh) ** 2))
+        return float(np.cos(self.svo) * c_e + np.sin(self.svo) * c_c)
 
     def bilevel_cost(self, av_x0: np.ndarray, u_av: np.ndarray, v_human: np.ndarray) -> float:
         """cos(phi) C_e + sin(phi) C_c for AV inputs and the human's speeds v_H[1..N]."""
@@ -194,55 +288,74 @@ class StackelbergController:
         return float(np.cos(self.svo) * c_e + np.sin(self.svo) * c_c)
 
     # ------------------------------------------------------------------ planning
+    def _solve_piece_qp(self, h: np.ndarray, q: np.ndarray, lo_e: np.ndarray, hi_e: np.ndarray,
+                        rows: np.ndarray, rlo: np.ndarray, rhi: np.ndarray
+                        ) -> tuple[qp.QPResult, bool]:
+        """The piece QP: hard AV bounds; if infeasible, the AV's gap, acceleration and top
+        speed rows soft (v_AV >= 0 stays hard, so the human's lead never reverses)."""
+        n = self.model.horizon
+        g = np.vstack([self.avqp.G, rows])
+        lo = np.concatenate([lo_e, rlo])
+        hi = np.concatenate([hi_e, rhi])
+        res = qp.solve_dense(h, q, g, lo, hi, n_simple=n, primal_tol=REGION_PRIMAL_TOL)
+        if res.ok:
+            return res, False
+        gv = self.avqp.G[n:2 * n]
+        g2 = np.vstack([self.avqp.G, rows, gv])
+        lo2 = np.concatenate([lo_e[:2 * n], np.full(n, -np.inf), lo_e[3 * n:], rlo,
+                              lo_e[2 * n:3 * n]])
+        hi2 = np.concatenate([hi, np.full(n, np.inf)])
+        soft = np.zeros(g2.shape[0], dtype=bool)
+        soft[:3 * n] = True
+        res = qp.solve_dense(h, q, g2, lo2, hi2, n_simple=n, soft_rows=soft,
+                             primal_tol=REGION_PRIMAL_TOL)
+        if res.ok:
+            return qp.QPResult(x=res.x, y=res.y[:n + g.shape[0]], status=res.status,
+                               iterations=res.iterations, polished=False), True
+        return res, True
+
     def _solve_from(self, side: np.ndarray, av_x0: np.ndarray, h_x0: np.ndarray,
-                    pv: np.ndarray) -> tuple[np.ndarray, np.ndarray, PieceMaps, int, bool] | None:
+                    pv: np.ndarray, l0: np.ndarray,
+                    hvec: tuple[np.ndarray, np.ndarray, np.ndarray],
+                    avvec: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+                    ) -> tuple[np.ndarray, np.ndarray, PieceMaps, int, bool] | None:
         """Walk pieces from ``side``. Returns (u, side, maps, iterations, softened) or None."""
-        l0, lu = self._lead(av_x0, pv)
-        q_e, lo_e, hi_e = self.avqp.vectors(av_x0, pv)
-        ce = self.avqp.tracking_constant(av_x0, pv)
-        hvec = self.hqp.vectors(h_x0, l0)
+        n = self.model.horizon
+        _, lo_e, hi_e, ce = avvec
+        side = self._normalize(side, n)
         softened = False
         best: tuple[np.ndarray, np.ndarray, PieceMaps] | None = None
         best_cost = np.inf
         visited = {side.tobytes()}
         for it in range(1, MAX_PIECE_ITERATIONS + 1):
-            maps = self._piece(side, h_x0, l0, lu, hvec)
+            maps = self._piece(side, h_x0, l0, hvec)
             if maps is None:
                 return None if best is None else (*best, it, softened)
-            rows, rlo, rhi, tags = self._region(side, maps, lu, hvec)
+            rows, rlo, rhi, tags, _ = self._region(side, maps, hvec)
             h, q = self._upper_cost(maps, ce)
-            res, soft = solve_av_qp(self.avqp, h, q, lo_e, hi_e, rows, rlo, rhi)
+            res, soft = self._solve_piece_qp(h, q, lo_e, hi_e, rows, rlo, rhi)
             if not res.ok:
                 return None if best is None else (*best, it, softened)
-            softened = softened or soft
-            h_u = 0.5 * res.x @ h @ res.x + q @ res.x + np.sin(self.svo) * float(
-                np.sum((self.human_params.speed_limit_mps - maps.vh0) ** 2))
-            if best is not None and h_u >= best_cost - 1e-9 * (1.0 + abs(best_cost)):
+            cost = self._piece_cost(maps, ce, res.x)
+            if best is not None and cost >= best_cost - 1e-9 * (1.0 + abs(best_cost)):
                 # no descent across the boundary: the previous plan is a local optimum of the
                 # pieces around it (a kink of the best response)
                 return (*best, it, softened)
-            best_cost = h_u
+            softened = soft
+            best_cost = cost
             best = (res.x.copy(), side.copy(), maps)
-            n = self.model.horizon
-            lam = res.y[n + 3 * n:]
-            scale = 1.0 + np.abs(q).max()
+            lam = res.y[4 * n:]
+            scale = 1.0 + float(np.abs(q).max())
             binding = np.abs(lam) > BIND_TOL * scale
             if not binding.any():
                 return (*best, it, softened)
             new_side = side.copy()
-            az = self.hqp.A @ (maps.z0 + maps.Z @ res.x)
-            lead_u = lu @ res.x
-            lo_h = hvec[1] + self._jlo @ lead_u
-            hi_h = hvec[2] + self._jhi @ lead_u
-            for tag in tags[binding]:
-                i = abs(int(tag)) - 1
-                if tag > 0:
-                    # a primal row of an inactive human constraint binds: it becomes active on
-                    # the side it touches (speed rows are two-sided)
-                    new_side[i] = 1 if np.isfinite(hi_h[i]) and abs(az[i] - hi_h[i]) < abs(
-                        az[i] - lo_h[i]) else -1
+            for (i, s_lo, s_hi), lm in zip(tags[binding], lam[binding], strict=True):
+                if s_hi == 2:       # biactive |.| pair: one of its rows leaves
+                    new_side[i + n if lm > 0 else i] = 0
                 else:
-                    new_side[i] = 0
+                    new_side[i] = s_hi if lm > 0 else s_lo
+            new_side = self._normalize(new_side, n)
             key = new_side.tobytes()
             if key in visited:
                 return (*best, it, softened)
@@ -250,6 +363,26 @@ class StackelbergController:
             side = new_side
         assert best is not None
         return (*best, MAX_PIECE_ITERATIONS, softened)
+
+    def _best_response(self, h_x0: np.ndarray, lead: np.ndarray
+                       ) -> tuple[np.ndarray, np.ndarray] | None:
+        """The human's best response (DAQP + exact polish, as HumanPlanner) and its duals."""
+        q, lo, hi = self.hqp.vectors(h_x0, np.maximum(lead, 0.0))
+        res = qp.solve_dense(self.human._h_dense, q, self.hqp.A, lo, hi,
+                             primal_tol=REGION_PRIMAL_TOL)
+        if not res.ok:
+            res = qp.solve_dense(self.human._h_retry, q, self.hqp.A, lo, hi,
+                                 primal_tol=REGION_PRIMAL_TOL)
+        if not res.ok:
+            return None
+        res = qp.polish(self.hqp.P, q, self.hqp.A, lo, hi, res) or res
+        return res.x, res.y
+
+    def _side_from_br(self, z: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The active pattern of a best response: rows with a nonzero dual are active."""
+        scale = 1.0 + self.human_params.weights.as_array().max()
+        tol = 1e-9 * scale
+        return np.where(y > tol, 1, np.where(y < -tol, -1, 0)).astype(int)
 
     def plan(self, av_state: np.ndarray, human_state: np.ndarray,
              pv_speed: np.ndarray) -> AVPlan:
@@ -262,32 +395,47 @@ class StackelbergController:
         if pv.shape[0] < n:
             raise ValueError(f"pv_speed needs N = {n} values, got {pv.shape[0]}")
         self._last_pv = pv
-        u_ego, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
+        l0 = self._lead0(av_x0, pv)
+        hvec = self.hqp.vectors(h_x0, l0)
+        q_e, lo_e, hi_e = self.avqp.vectors(av_x0, pv)
+        ce = self.avqp.tracking_constant(av_x0, pv)
+        avvec = (q_e, lo_e, hi_e, ce)
+        u_ego: np.ndarray | None = None
         outcome = None
-        if self._pattern is not None:
-            outcome = self._solve_from(self._pattern, av_x0, h_x0, pv)
-        if outcome is None:
+        if self.svo == 0.0:
+            outcome = None
+        elif self._pattern is not None:
+            outcome = self._solve_from(self._pattern, av_x0, h_x0, pv, l0, hvec, avvec)
+        if outcome is None and self.svo > 0.0:
+            u_ego, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
             ego_lead = self.model.predict(av_x0, u_ego, pv)[:, 1]
-            br = self.human.plan(h_x0, ego_lead)
-            side = self._side_from_br(br, h_x0, ego_lead)
-            outcome = self._solve_from(side, av_x0, h_x0, pv)
+            br = self._best_response(h_x0, ego_lead)
+            if br is not None:
+                side = self._side_from_br(*br)
+                outcome = self._solve_from(side, av_x0, h_x0, pv, l0, hvec, avvec)
         fallback = ""
         if outcome is not None:
             u, side, maps, iterations, softened = outcome
-            u_h = (maps.z0 + maps.Z @ u)[:n]
+            u_h = maps.x0 + maps.X @ u
             fallback = "soft-bounds" if softened else ""
             status = "solved"
             self._pattern = np.concatenate([np.r_[b[1:], b[-1:]] for b in side.reshape(4, n)])
         else:
-            iterations = MAX_PIECE_ITERATIONS
+            iterations = 1
             self._pattern = None
-            if self._previous is not None:
+            if u_ego is None:
+                u_ego, _, _, soft_ego = self.egoistic.solve_inputs(av_x0, pv)
+            if self.svo == 0.0:
+                u = u_ego
+                status = "solved"
+            elif self._previous is not None:
                 u = np.r_[self._previous[1:], self._previous[-1:]]
                 fallback = "previous-shifted"
+                status = "fallback"
             else:
                 u = u_ego
                 fallback = "egoistic"
-            status = "fallback"
+                status = "fallback"
             u_h = np.full(n, np.nan)
         av_states = self.model.predict(av_x0, u, pv)
         self._previous = u.copy()
@@ -306,22 +454,3 @@ class StackelbergController:
         return AVPlan(u_av=u, av_states=av_states, u_human=u_h, human_states=human_states,
                       status=status, iterations=iterations, solve_time_s=elapsed,
                       br_error=br_error, fallback=fallback, cost=cost, certificate=certificate)
-
-    def _side_from_br(self, br: HumanPlan, h_x0: np.ndarray, lead: np.ndarray) -> np.ndarray:
-        """The active pattern of a best response, from its duals (re-derived exactly)."""
-        q, lo, hi = self.hqp.vectors(h_x0, np.maximum(lead, 0.0))
-        z = np.concatenate([br.u, np.zeros(self.model.horizon)])
-        n = self.model.horizon
-        # recover the slack s = |r_rd| and the duals by one exact solve on primal activity
-        r = self.hqp.R[3] @ br.u + self.hqp.residual_constants(h_x0, np.maximum(lead, 0.0))[3]
-        z[n:] = np.abs(r)
-        az = self.hqp.A @ z
-        tol = 1e-7 * (1.0 + np.abs(az))
-        side = np.where(np.isfinite(hi) & (np.abs(az - hi) <= tol), 1,
-                        np.where(np.abs(az - lo) <= tol, -1, 0))
-        guess = qp.QPResult(x=z, y=-(side < 0).astype(float) + (side > 0), status="solved",
-                            iterations=0, polished=False)
-        pol = qp.polish(self.hqp.P, q, self.hqp.A, lo, hi, guess)
-        if pol is not None:
-            return self._side_from_duals(pol.y)
-        return np.asarray(side, dtype=int)
