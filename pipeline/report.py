@@ -1,0 +1,350 @@
+"""The paper's tables and figures from the stored runs (``runs``, ``run_metrics``, ``run_steps``).
+
+``build_report(db, out_dir)`` writes into ``out_dir``:
+
+- ``table2.csv``: Table II, the commute scenario: AV-PV and HV0-AV mean gap and mean time
+  headway, egoistic (phi = 0) vs prosocial (phi = pi/4), and the % difference
+  100 (prosocial - egoistic) / egoistic.
+- ``fig3_speed.png`` and ``fig4_gap.png``: speed (PV, AV, HV0) and gap (AV, HV0) profiles of the
+  commute, egoistic vs prosocial.
+- ``fig5.csv`` and ``fig5_traffic.png``: the traffic mean gap and time headway (means over AV,
+  HV0, HV1-HV3) per SVO angle, for the commute and, where there are NGSIM runs, the mean over
+  the NGSIM leaders that were run at that angle.
+- ``table3.csv`` and ``table3_events.csv``: Table III over the NGSIM leaders (scenarios named
+  ``ngsim:<event_id>``) run at both phi = 0 and phi = pi/4: the mean traffic gap and headway of
+  each, the mean % difference, a paired Wilcoxon signed-rank test (two-sided, on prosocial -
+  egoistic) and a percentile bootstrap 95% CI of the % difference of the means (leaders resampled
+  with replacement; the generator is passed in, seeded by default).
+- ``report.md``: all tables in Markdown, with a line for each table that has no data.
+
+Only the newest run of each (scenario, svo) pair is used (``runs.created_at``, then insertion
+order). Angles are matched to 1e-6 rad. Missing data never raises: the table says what is missing.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .errors import InputError
+from .store import Store
+
+EGOISTIC = 0.0
+PROSOCIAL = math.pi / 4
+ANGLE_TOL = 1e-6
+COMMUTE = "commute"
+FOLLOWERS = ("AV", "HV0", "HV1", "HV2", "HV3")
+DEFAULT_SEED = 20240413
+DEFAULT_N_BOOT = 5000
+
+
+@dataclass(frozen=True)
+class ReportOutputs:
+    """Where the report went and what it could not make."""
+
+    out_dir: Path
+    files: tuple[Path, ...]
+    missing: tuple[str, ...]
+    markdown: Path
+
+
+def pct(new: float, base: float) -> float:
+    """100 (new - base) / base (NaN when base is 0 or either is not finite)."""
+    if not (math.isfinite(new) and math.isfinite(base)) or base == 0:
+        return float("nan")
+    return 100.0 * (new - base) / base
+
+
+def latest_runs(store: Store) -> pd.DataFrame:
+    """The newest run of each (scenario, svo), with its traffic means, one row per run."""
+    runs = store.query("""
+        SELECT run_id, scenario, svo, fit_id, rrd_path, created_at FROM (
+            SELECT r.*, row_number() OVER (
+                PARTITION BY scenario, round(svo, 6) ORDER BY created_at DESC, rowid DESC) AS rn
+            FROM runs r) WHERE rn = 1 ORDER BY scenario, svo""")
+    if runs.empty:
+        return runs.assign(traffic_mean_gap_m=[], traffic_mean_time_headway_s=[])
+    metrics = run_metrics(store, list(runs["run_id"]))
+    traffic = (metrics[metrics["vehicle"].isin(FOLLOWERS)].groupby("run_id")
+               [["mean_gap_m", "mean_time_headway_s"]].mean()
+               .rename(columns={"mean_gap_m": "traffic_mean_gap_m",
+                                "mean_time_headway_s": "traffic_mean_time_headway_s"}))
+    return runs.merge(traffic, left_on="run_id", right_index=True, how="left")
+
+
+def run_metrics(store: Store, run_ids: list[str]) -> pd.DataFrame:
+    if not run_ids:
+        return pd.DataFrame(columns=["run_id", "vehicle", "mean_gap_m", "mean_time_headway_s"])
+    marks = ", ".join("?" for _ in run_ids)
+    return store.query(f"SELECT * FROM run_metrics WHERE run_id IN ({marks})", run_ids)
+
+
+def _pick(runs: pd.DataFrame, scenario: str, svo: float) -> pd.Series | None:
+    hit = runs[(runs["scenario"] == scenario) & (np.abs(runs["svo"] - svo) <= ANGLE_TOL)]
+    return None if hit.empty else hit.iloc[0]
+
+
+# -- Table II -------------------------------------------------------------------------------
+def table2(store: Store, runs: pd.DataFrame) -> tuple[pd.DataFrame | None, str]:
+    ego, pro = _pick(runs, COMMUTE, EGOISTIC), _pick(runs, COMMUTE, PROSOCIAL)
+    if ego is None or pro is None:
+        which = [n for n, r in (("phi = 0", ego), ("phi = pi/4", pro)) if r is None]
+        return None, f"no commute run at {' and '.join(which)}"
+    m = run_metrics(store, [ego["run_id"], pro["run_id"]]).set_index(["run_id", "vehicle"])
+    rows = []
+    for pair, vehicle in (("AV-PV", "AV"), ("HV0-AV", "HV0")):
+        for label, col, unit in (("mean gap", "mean_gap_m", "m"),
+                                 ("mean time headway", "mean_time_headway_s", "s")):
+            e = float(m.loc[(ego["run_id"], vehicle), col])
+            p = float(m.loc[(pro["run_id"], vehicle), col])
+            rows.append({"pair": pair, "quantity": label, "unit": unit, "egoistic": e,
+                         "prosocial": p, "difference_pct": pct(p, e)})
+    return pd.DataFrame(rows), ""
+
+
+# -- Fig. 3-4 -------------------------------------------------------------------------------
+def _steps(store: Store, run_id: str) -> pd.DataFrame:
+    return store.query("SELECT t_s, vehicle, gap_m, speed_mps FROM run_steps WHERE run_id = ? "
+                       "ORDER BY vehicle, k", [run_id])
+
+
+def figures_3_4(store: Store, runs: pd.DataFrame, out_dir: Path) -> tuple[list[Path], str]:
+    ego, pro = _pick(runs, COMMUTE, EGOISTIC), _pick(runs, COMMUTE, PROSOCIAL)
+    if ego is None or pro is None:
+        return [], "no commute runs at both phi = 0 and phi = pi/4"
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = {"egoistic (phi = 0)": _steps(store, ego["run_id"]),
+             "prosocial (phi = pi/4)": _steps(store, pro["run_id"])}
+    files = []
+    for fname, column, vehicles, ylabel in (
+        ("fig3_speed.png", "speed_mps", ("PV", "AV", "HV0"), "speed (m/s)"),
+        ("fig4_gap.png", "gap_m", ("AV", "HV0"), "gap to the preceding vehicle (m)"),
+    ):
+        fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True, sharey=True)
+        for ax, (title, df) in zip(axes, steps.items(), strict=True):
+            for v in vehicles:
+                sel = df[df["vehicle"] == v]
+                ax.plot(sel["t_s"], sel[column], label=v, lw=1.0)
+            ax.set_title(f"commute, {title}")
+            ax.set_ylabel(ylabel)
+            ax.grid(alpha=0.3)
+            ax.legend(loc="upper right", fontsize=8)
+        axes[-1].set_xlabel("time (s)")
+        fig.tight_layout()
+        path = out_dir / fname
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+    return files, ""
+
+
+# -- Fig. 5 ---------------------------------------------------------------------------------
+def fig5_table(runs: pd.DataFrame) -> pd.DataFrame | None:
+    rows = []
+    commute = runs[runs["scenario"] == COMMUTE]
+    for _, r in commute.iterrows():
+        rows.append({"scenario": COMMUTE, "svo": float(r["svo"]), "n_scenarios": 1,
+                     "traffic_mean_gap_m": r["traffic_mean_gap_m"],
+                     "traffic_mean_time_headway_s": r["traffic_mean_time_headway_s"]})
+    ng = runs[runs["scenario"].str.startswith("ngsim:")].copy()
+    if not ng.empty:
+        ng["svo_key"] = ng["svo"].round(6)
+        for _, g in ng.groupby("svo_key"):
+            rows.append({"scenario": "ngsim (mean over leaders)", "svo": float(g["svo"].iloc[0]),
+                         "n_scenarios": len(g),
+                         "traffic_mean_gap_m": float(g["traffic_mean_gap_m"].mean()),
+                         "traffic_mean_time_headway_s":
+                             float(g["traffic_mean_time_headway_s"].mean())})
+    if not rows:
+        return None
+    out = pd.DataFrame(rows).sort_values(["scenario", "svo"], kind="stable")
+    out.insert(2, "svo_deg", np.degrees(out["svo"]))
+    return out.reset_index(drop=True)
+
+
+def figure5(table: pd.DataFrame, out_dir: Path) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for name, g in table.groupby("scenario", sort=False):
+        axes[0].plot(g["svo_deg"], g["traffic_mean_gap_m"], "o-", label=name)
+        axes[1].plot(g["svo_deg"], g["traffic_mean_time_headway_s"], "o-", label=name)
+    axes[0].set_ylabel("traffic mean gap (m)")
+    axes[1].set_ylabel("traffic mean time headway (s)")
+    for ax in axes:
+        ax.set_xlabel("SVO angle phi (deg)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out_dir / "fig5_traffic.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# -- Table III ------------------------------------------------------------------------------
+def table3_events(runs: pd.DataFrame) -> pd.DataFrame:
+    ng = runs[runs["scenario"].str.startswith("ngsim:")]
+    rows = []
+    for scenario, g in ng.groupby("scenario"):
+        ego, pro = _pick(g, str(scenario), EGOISTIC), _pick(g, str(scenario), PROSOCIAL)
+        if ego is None or pro is None:
+            continue
+        rows.append({
+            "scenario": scenario,
+            "gap_egoistic_m": ego["traffic_mean_gap_m"],
+            "gap_prosocial_m": pro["traffic_mean_gap_m"],
+            "gap_difference_pct": pct(pro["traffic_mean_gap_m"], ego["traffic_mean_gap_m"]),
+            "headway_egoistic_s": ego["traffic_mean_time_headway_s"],
+            "headway_prosocial_s": pro["traffic_mean_time_headway_s"],
+            "headway_difference_pct": pct(pro["traffic_mean_time_headway_s"],
+                                          ego["traffic_mean_time_headway_s"]),
+        })
+    return pd.DataFrame(rows)
+
+
+def paired_stats(ego: np.ndarray, pro: np.ndarray, rng: np.random.Generator,
+                 n_boot: int = DEFAULT_N_BOOT) -> dict[str, float]:
+    """Paired summary of pro vs ego over leaders: means, % difference of the means, the
+    Wilcoxon signed-rank test on pro - ego, and a percentile bootstrap 95% CI of the %."""
+    from scipy.stats import wilcoxon
+
+    ok = np.isfinite(ego) & np.isfinite(pro)
+    ego, pro = ego[ok], pro[ok]
+    n = int(ego.size)
+    out = {"n": float(n), "egoistic_mean": float(np.mean(ego)) if n else float("nan"),
+           "prosocial_mean": float(np.mean(pro)) if n else float("nan"),
+           "difference_pct": float("nan"), "wilcoxon_statistic": float("nan"),
+           "wilcoxon_p": float("nan"), "ci95_low_pct": float("nan"),
+           "ci95_high_pct": float("nan")}
+    if n == 0:
+        return out
+    out["difference_pct"] = pct(out["prosocial_mean"], out["egoistic_mean"])
+    diff = pro - ego
+    if n >= 2 and np.any(diff != 0):
+        res = wilcoxon(pro, ego, zero_method="wilcox", alternative="two-sided")
+        out["wilcoxon_statistic"] = float(res.statistic)
+        out["wilcoxon_p"] = float(res.pvalue)
+    if n >= 2:
+        idx = rng.integers(0, n, size=(n_boot, n))
+        e_b, p_b = ego[idx].mean(axis=1), pro[idx].mean(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            boot = 100.0 * (p_b - e_b) / e_b
+        boot = boot[np.isfinite(boot)]
+        if boot.size:
+            out["ci95_low_pct"], out["ci95_high_pct"] = (float(q) for q in
+                                                         np.percentile(boot, [2.5, 97.5]))
+    return out
+
+
+def table3(events: pd.DataFrame, rng: np.random.Generator, n_boot: int = DEFAULT_N_BOOT
+           ) -> pd.DataFrame | None:
+    if events.empty:
+        return None
+    rows = []
+    for label, ego_col, pro_col, unit in (
+        ("traffic mean gap", "gap_egoistic_m", "gap_prosocial_m", "m"),
+        ("traffic mean time headway", "headway_egoistic_s", "headway_prosocial_s", "s"),
+    ):
+        stats = paired_stats(events[ego_col].to_numpy(float), events[pro_col].to_numpy(float),
+                             rng, n_boot)
+        rows.append({"quantity": label, "unit": unit, **stats})
+    out = pd.DataFrame(rows)
+    out["n"] = out["n"].astype(int)
+    return out
+
+
+# -- Markdown -------------------------------------------------------------------------------
+def _md(df: pd.DataFrame, digits: int = 3) -> str:
+    cols = list(df.columns)
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for _, row in df.iterrows():
+        cells = []
+        for c in cols:
+            v = row[c]
+            if isinstance(v, float | np.floating):
+                cells.append("n/a" if not math.isfinite(float(v)) else f"{float(v):.{digits}f}")
+            else:
+                cells.append(str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generator | None = None,
+                 n_boot: int = DEFAULT_N_BOOT) -> ReportOutputs:
+    """Write the tables (Markdown + CSV) and figures of the stored runs into ``out_dir``."""
+    db = Path(db)
+    if not db.exists():
+        raise InputError("database does not exist (run `socialav evaluate` first)", db)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rng = rng if rng is not None else np.random.default_rng(DEFAULT_SEED)
+    files: list[Path] = []
+    missing: list[str] = []
+    md = ["# socialav report", "", f"Database: `{db}`. The newest run of each (scenario, phi) "
+          "is used; % difference = 100 (prosocial - egoistic) / egoistic.", ""]
+    with Store(db, read_only=True) as store:
+        runs = latest_runs(store)
+        md += [f"Runs used: {len(runs)}.", ""]
+
+        md += ["## Table II: commute, egoistic (phi = 0) vs prosocial (phi = pi/4)", ""]
+        t2, why = table2(store, runs)
+        if t2 is None:
+            missing.append(f"Table II: {why}")
+            md += [f"No data: {why}.", ""]
+        else:
+            files.append(out / "table2.csv")
+            t2.to_csv(files[-1], index=False)
+            md += [_md(t2), ""]
+
+        md += ["## Fig. 3-4: commute speed and gap profiles", ""]
+        figs, why = figures_3_4(store, runs, out)
+        if figs:
+            files += figs
+            md += [f"![{p.stem}]({p.name})" for p in figs] + [""]
+        else:
+            missing.append(f"Fig. 3-4: {why}")
+            md += [f"No data: {why}.", ""]
+
+    md += ["## Fig. 5: traffic mean gap and time headway per SVO angle", ""]
+    f5 = fig5_table(runs)
+    if f5 is None:
+        missing.append("Fig. 5: no commute or NGSIM runs")
+        md += ["No data: no commute or NGSIM runs.", ""]
+    else:
+        files.append(out / "fig5.csv")
+        f5.to_csv(files[-1], index=False)
+        files.append(figure5(f5, out))
+        md += [_md(f5), "", f"![fig5]({files[-1].name})", ""]
+
+    md += ["## Table III: NGSIM leaders, prosocial vs egoistic", ""]
+    ev = table3_events(runs)
+    t3 = table3(ev, rng, n_boot)
+    if t3 is None:
+        why = "no NGSIM leader (scenario ngsim:<id>) was run at both phi = 0 and phi = pi/4"
+        missing.append(f"Table III: {why}")
+        md += [f"No data: {why}.", ""]
+    else:
+        files.append(out / "table3.csv")
+        t3.to_csv(files[-1], index=False)
+        files.append(out / "table3_events.csv")
+        ev.to_csv(files[-1], index=False)
+        md += [f"Paired over {len(ev)} leaders; Wilcoxon signed-rank (two-sided) on prosocial - "
+               f"egoistic; bootstrap 95% CI of the % difference of the means ({n_boot} "
+               "resamples of the leaders).", "", _md(t3, 4), "", "Per leader:", "",
+               _md(ev), ""]
+
+    markdown = out / "report.md"
+    markdown.write_text("\n".join(md))
+    files.append(markdown)
+    return ReportOutputs(out_dir=out, files=tuple(files), missing=tuple(missing),
+                         markdown=markdown)
