@@ -129,3 +129,24 @@ def test_cli(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
     res = CliRunner().invoke(app, ["report", "--db", str(tmp_path / "nope.duckdb")])
     assert res.exit_code != 0
     assert "does not exist" in res.output
+
+
+@pytest.mark.slow
+def test_run_all_quick_smoke(tmp_path: Path) -> None:
+    """`run-all --quick --max-steps 30`: all four stages on the bundled data (about 20 s)."""
+    from socialav.pipeline import cmd_pipeline
+
+    app = typer.Typer()
+    cmd_pipeline.register(app)
+    cmd_report.register(app)
+    db_path = tmp_path / "out" / "socialav.duckdb"
+    res = CliRunner().invoke(app, ["run-all", "--db", str(db_path), "--out",
+                                   str(tmp_path / "out" / "report"), "--quick",
+                                   "--max-steps", "30", "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "out" / "report" / "report.md").exists()
+    assert (tmp_path / "out" / "report" / "table3.csv").exists()
+    with Store(db_path, read_only=True) as st:
+        runs = st.query("SELECT scenario, svo, rrd_path FROM runs")
+    assert len(runs) == 16 and runs["rrd_path"].notna().all()
+    assert sum(s.startswith("ngsim:") for s in runs["scenario"]) == 12
