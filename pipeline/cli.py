@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import typer
 
-from . import cmd_evaluate, cmd_fit_irl, cmd_ingest, cmd_pipeline
+from . import cmd_evaluate, cmd_fit_irl, cmd_ingest, cmd_pipeline, cmd_report
 
 app = typer.Typer(
     name="socialav",
@@ -18,6 +18,7 @@ cmd_ingest.register(app)
 cmd_fit_irl.register(app)
 cmd_evaluate.register(app)
 cmd_pipeline.register(app)
+cmd_report.register(app)
 
 
 def main() -> None:
