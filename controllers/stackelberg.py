@@ -374,6 +374,8 @@ class StackelbergController:
             res = qp.solve_dense(self.human._h_retry, q, self.hqp.A, lo, hi,
                                  primal_tol=REGION_PRIMAL_TOL)
         if not res.ok:
+            res = qp.solve_dense(self.human._h_retry, q, self.hqp.A, lo, hi)
+        if not res.ok:
             return None
         res = qp.polish(self.hqp.P, q, self.hqp.A, lo, hi, res) or res
         return res.x, res.y
