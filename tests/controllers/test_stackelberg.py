@@ -5,9 +5,9 @@ The independent best response is cvxpy + Clarabel on the UNcondensed state-space
 (eq. 19: states and inputs as variables, dynamics as equalities, |.| through cvxpy's abs) at
 tolerance 1e-10. With the gap row active at k = 1, u_H[0] enters d_H[1] with a coefficient of
 about 3.5e-4, so a solver's 1e-10 m primal error there maps to about 3e-7 m/s^2 in u_H[0], still
-inside the 1e-5 tolerance; states with the gap active early get a 1e-3 tolerance against Clarabel (its interior-point
-error on that direction was measured at 2e-4) and 1e-5 against the DAQP certificate, as a margin
-for Clarabel's own conditioning on that direction.
+inside the 1e-5 tolerance; states with the gap active early get a 1e-3 tolerance against
+Clarabel (its error on that direction was measured at 2e-4) and 1e-5 against the DAQP
+certificate.
 """
 
 from __future__ import annotations
