@@ -39,6 +39,7 @@ class HumanPlan:
     iterations: int
     cost: float
     kkt_residual: float = float("nan")
+    duals: np.ndarray | None = field(default=None, repr=False)  # (4N,) OSQP sign convention
 
 
 @dataclass(frozen=True)
@@ -236,4 +237,5 @@ class HumanPlanner:
         kkt = qp.kkt_residual(self.qp.P, q, self.qp.A, lo, hi, z, y) if np.all(
             np.isfinite(y)) else float("nan")
         return HumanPlan(u=u.copy(), states=states, status=status, solve_time_s=elapsed,
-                         iterations=iters, cost=cost, kkt_residual=kkt)
+                         iterations=iters, cost=cost, kkt_residual=kkt,
+                         duals=y if np.all(np.isfinite(y)) else None)

@@ -29,7 +29,8 @@ VEHICLE_LENGTH_M = 5.0
 # limit (the exact equilibrium gap is then unbounded).
 IDM_EQUILIBRIUM_FLOOR = 0.05
 
-FALLBACK_CODES: tuple[str, ...] = ("", "soft-bounds", "previous-shifted", "egoistic", "brake")
+FALLBACK_CODES: tuple[str, ...] = ("", "soft-bounds", "previous-shifted", "egoistic", "brake",
+                                   "best-iterate")
 
 
 class AVController(Protocol):

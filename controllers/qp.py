@@ -54,7 +54,7 @@ def make_solver(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
 
 
 def solve(solver: osqp.OSQP) -> QPResult:
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     status = str(res.info.status).lower()
     return QPResult(
         x=np.array(res.x, dtype=float), y=np.array(res.y, dtype=float),

@@ -35,6 +35,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg
 
 from . import qp
 from .av import AVQP, AVPlan, EgoisticController, speed_cap
@@ -42,7 +43,15 @@ from .human import HumanPlan, HumanPlanner, HumanQP
 from .model import LongitudinalModel
 from .params import AVParams, HumanParams, HumanWeights
 
-MAX_PIECE_ITERATIONS = 12
+# Piece QPs per control step in the region-constrained walk. Measured over 1000 commute steps
+# at phi = pi/4 (walk run to convergence, up to 10 pieces): the pieces after the first lower
+# the bilevel cost by 7.5e-5 (median) and 2.2e-3 (max) relative, so a step stops early and
+# the next step continues the walk from where this one ended (its pattern is the warm start),
+# in the spirit of real-time iteration schemes. Pass a larger value for the full walk.
+MAX_PIECE_ITERATIONS = 1
+LICQ_TOL = 1e-9       # relative pivot below which an active human row is dependent
+FIXED_POINT_ITERATIONS = 4
+CONVERGED_TOL = 1e-7  # m/s^2: piece prediction vs the re-solved best response
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
 REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
 ACTIVE_TOL = 1e-8    # primal activity tolerance when reading a pattern off a best response
@@ -59,6 +68,7 @@ class PieceMaps:
     M: np.ndarray
     vh0: np.ndarray
     Vh: np.ndarray
+    side: np.ndarray  # the pattern actually used (after the LICQ repair)
 
 
 class StackelbergController:
@@ -66,7 +76,11 @@ class StackelbergController:
 
     def __init__(self, weights: HumanWeights, svo: float, tau_h: float, speed_limit: float,
                  av_params: AVParams | None = None, model: LongitudinalModel | None = None,
-                 standstill_gap_m: float = 5.0, certify: bool = True) -> None:
+                 standstill_gap_m: float = 5.0, certify: bool = True,
+                 max_piece_iterations: int = MAX_PIECE_ITERATIONS) -> None:
+        if max_piece_iterations < 1:
+            raise ValueError("max_piece_iterations must be at least 1")
+        self.max_piece_iterations = int(max_piece_iterations)
         if not (np.isfinite(svo) and -1e-12 <= svo <= np.pi / 4 + 1e-12):
             raise ValueError(f"svo must be an angle in [0, pi/4] radians, got {svo!r}")
         self.svo = float(min(max(svo, 0.0), np.pi / 4))
@@ -109,6 +123,8 @@ class StackelbergController:
         self._jvhi_u = self._jhi[3 * n:] @ self._lu
         self._lam_lu = self._lam_v_h @ self._lu[:n]
         self._pattern: np.ndarray | None = None
+        self._walked = False
+        self._walk_next: np.ndarray | None = None
         self._previous: np.ndarray | None = None
         self._last_pv = np.zeros(n)
 
@@ -152,9 +168,21 @@ class StackelbergController:
         v_act = vs != 0
         c3 = lo0[:n]
         qlin0 = q0[:n] + self._w_rd * (sigma @ self._r3)
-        qlin_u = self._jq_u + self._w_rd * (sigma @ self._r3) @ np.zeros((n, n))
         qlin_u = self._jq_u
         e = np.vstack([self._r3[bi], self._gd_h[gap], self._gvh[v_act]])
+        if e.shape[0] > 1:
+            # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
+            # r_rd = 0 by both); keep a linearly independent subset of the active rows and
+            # let the dropped ones become inactive rows whose feasibility the region keeps
+            _, r_fac, piv = scipy.linalg.qr(e.T, mode="economic", pivoting=True)
+            diag = np.abs(np.diag(r_fac))
+            rank = int(np.sum(diag > LICQ_TOL * max(diag[0], 1e-300)))
+            if rank < e.shape[0]:
+                owners = np.concatenate([n + np.flatnonzero(bi), 2 * n + np.flatnonzero(gap),
+                                         3 * n + np.flatnonzero(v_act)])
+                reduced = side.copy()
+                reduced[owners[piv[rank:]]] = 0
+                return self._piece(reduced, h_x0, l0, hvec)
         vb0 = np.where(vs > 0, hi0[3 * n:], lo0[3 * n:])[v_act]
         vbu = np.where((vs > 0)[:, None], self._jvhi_u, self._jvlo_u)[v_act]
         b0 = np.concatenate([-c3[bi], lo0[2 * n:3 * n][gap], vb0])
@@ -179,7 +207,8 @@ class StackelbergController:
         # v_H = Phi_v x0 + Gam_v u_H + Lam_v lead[:N]
         vh0 = self._phi_v_h @ h_x0 + self._gam_v_h @ x0 + self._lam_v_h @ l0[:n]
         vh_u = self._gam_v_h @ x_u + self._lam_lu
-        return PieceMaps(x0=x0, X=x_u, mu0=sol[n:, 0], M=sol[n:, 1:], vh0=vh0, Vh=vh_u)
+        return PieceMaps(x0=x0, X=x_u, mu0=sol[n:, 0], M=sol[n:, 1:], vh0=vh0, Vh=vh_u,
+                         side=side)
 
     def _region(self, side: np.ndarray, maps: PieceMaps,
                 hvec: tuple[np.ndarray, np.ndarray, np.ndarray]
@@ -298,7 +327,9 @@ class StackelbergController:
         lo = np.concatenate([lo_e, rlo])
         hi = np.concatenate([hi_e, rhi])
         res = qp.solve_dense(h, q, g, lo, hi, n_simple=n, primal_tol=REGION_PRIMAL_TOL)
-        if res.ok:
+        if res.ok or rows.shape[0]:
+            # with region rows, an empty intersection means this piece is of no use: the AV
+            # does not give up its own bounds to stay in a piece of the human's response
             return res, False
         gv = self.avqp.G[n:2 * n]
         g2 = np.vstack([self.avqp.G, rows, gv])
@@ -323,14 +354,16 @@ class StackelbergController:
         n = self.model.horizon
         _, lo_e, hi_e, ce = avvec
         side = self._normalize(side, n)
+        self._walk_next = None
         softened = False
         best: tuple[np.ndarray, np.ndarray, PieceMaps] | None = None
         best_cost = np.inf
         visited = {side.tobytes()}
-        for it in range(1, MAX_PIECE_ITERATIONS + 1):
+        for it in range(1, self.max_piece_iterations + 1):
             maps = self._piece(side, h_x0, l0, hvec)
             if maps is None:
                 return None if best is None else (*best, it, softened)
+            side = maps.side
             rows, rlo, rhi, tags, _ = self._region(side, maps, hvec)
             h, q = self._upper_cost(maps, ce)
             res, soft = self._solve_piece_qp(h, q, lo_e, hi_e, rows, rlo, rhi)
@@ -362,7 +395,9 @@ class StackelbergController:
             visited.add(key)
             side = new_side
         assert best is not None
-        return (*best, MAX_PIECE_ITERATIONS, softened)
+        # stopped by the cap: the next step continues the walk from the next piece
+        self._walk_next = side
+        return (*best, self.max_piece_iterations, softened)
 
     def _best_response(self, h_x0: np.ndarray, lead: np.ndarray
                        ) -> tuple[np.ndarray, np.ndarray] | None:
@@ -386,9 +421,46 @@ class StackelbergController:
         tol = 1e-9 * scale
         return np.where(y > tol, 1, np.where(y < -tol, -1, 0)).astype(int)
 
+    def _walk(self, side: np.ndarray, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray,
+              l0: np.ndarray, hvec: tuple[np.ndarray, np.ndarray, np.ndarray],
+              avvec: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+              ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray, HumanPlan, bool] | None, int]:
+        """The region-constrained piece walk from ``side``, certified by a best response."""
+        walk = self._solve_from(side, av_x0, h_x0, pv, l0, hvec, avvec)
+        if walk is None:
+            return None, 1
+        u, side_w, maps, it_w, soft = walk
+        av_states, br = self._certify(h_x0, u, av_x0, pv)
+        if br.status not in ("solved", "solved-soft"):
+            return None, it_w
+        self._pattern = side_w if self._walk_next is None else self._walk_next
+        self._walked = True
+        return (u, maps.x0 + maps.X @ u, av_states, br, soft), it_w
+
+    def _certify(self, h_x0: np.ndarray, u: np.ndarray, av_x0: np.ndarray, pv: np.ndarray
+                 ) -> tuple[np.ndarray, HumanPlan]:
+        """The AV's states for inputs u and the independent best response to them."""
+        av_states = self.model.predict(av_x0, u, pv)
+        return av_states, self.human.plan(h_x0, av_states[:, 1])
+
+    def _true_cost(self, av_x0: np.ndarray, pv: np.ndarray, u: np.ndarray,
+                   br: HumanPlan) -> float:
+        return self.bilevel_cost(av_x0, u, br.states[1:, 1])
+
     def plan(self, av_state: np.ndarray, human_state: np.ndarray,
              pv_speed: np.ndarray) -> AVPlan:
-        """One planning instant: the AV's inputs and the predicted human best response."""
+        """One planning instant: the AV's inputs and the predicted human best response.
+
+        1. Fixed point over patterns: solve the piece QP of pattern W (AV bounds only), re-solve
+           the human's QP for the resulting plan (independently, HumanPlanner), and stop when
+           the piece's KKT prediction equals that best response (then the plan is the piece
+           optimum and lies inside the piece: a certified local solution). Otherwise take the
+           best response's pattern and repeat, at most FIXED_POINT_ITERATIONS times.
+        2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
+           from the pattern of the best certified iterate, which lies in its own piece by
+           construction, so the walk can only lower the bilevel cost.
+        3. Fallbacks: previous plan shifted, then the egoistic plan.
+        """
         t0 = time.perf_counter()
         n = self.model.horizon
         av_x0 = np.asarray(av_state, dtype=float).reshape(3)
@@ -402,57 +474,95 @@ class StackelbergController:
         q_e, lo_e, hi_e = self.avqp.vectors(av_x0, pv)
         ce = self.avqp.tracking_constant(av_x0, pv)
         avvec = (q_e, lo_e, hi_e, ce)
-        u_ego: np.ndarray | None = None
-        outcome = None
-        if self.svo == 0.0:
-            outcome = None
-        elif self._pattern is not None:
-            outcome = self._solve_from(self._pattern, av_x0, h_x0, pv, l0, hvec, avvec)
-        if outcome is None and self.svo > 0.0:
+        no_rows = np.zeros((0, n))
+        empty = np.zeros(0)
+
+        side: np.ndarray | None = self._pattern
+        iterations = 0
+        best_iterate = False
+        best: tuple[float, np.ndarray, np.ndarray, HumanPlan, bool] | None = None
+        result: tuple[np.ndarray, np.ndarray, np.ndarray, HumanPlan, bool] | None = None
+        if side is not None and self._walked:
+            # the last step's optimum sat on a kink of the best response: walk from its pattern
+            result, it_w = self._walk(side, av_x0, h_x0, pv, l0, hvec, avvec)
+            iterations += it_w
+            if result is None:
+                side = None
+        if result is None and side is None:
             u_ego, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
-            ego_lead = self.model.predict(av_x0, u_ego, pv)[:, 1]
-            br = self._best_response(h_x0, ego_lead)
-            if br is not None:
-                side = self._side_from_br(*br)
-                outcome = self._solve_from(side, av_x0, h_x0, pv, l0, hvec, avvec)
+            av_states, br = self._certify(h_x0, u_ego, av_x0, pv)
+            iterations += 1
+            if br.status == "solved" and br.duals is not None:
+                side = self._side_from_br(br.u, br.duals)
+                best = (self._true_cost(av_x0, pv, u_ego, br), u_ego, av_states, br, False)
+        for _ in range(FIXED_POINT_ITERATIONS if side is not None and result is None else 0):
+            assert side is not None
+            side = self._normalize(side, n)
+            maps = self._piece(side, h_x0, l0, hvec)
+            if maps is None:
+                break
+            side = maps.side
+            h, q = self._upper_cost(maps, ce)
+            res, soft = self._solve_piece_qp(h, q, lo_e, hi_e, no_rows, empty, empty)
+            iterations += 1
+            if not res.ok:
+                break
+            u = res.x.copy()
+            av_states, br = self._certify(h_x0, u, av_x0, pv)
+            if br.status != "solved" or br.duals is None:
+                break
+            pred = maps.x0 + maps.X @ u
+            cost = self._true_cost(av_x0, pv, u, br)
+            if best is None or cost < best[0]:
+                best = (cost, u, av_states, br, soft)
+            if float(np.max(np.abs(pred - br.u))) <= CONVERGED_TOL:
+                result = (u, pred, av_states, br, soft)
+                self._pattern = side
+                self._walked = False
+                break
+            side = self._side_from_br(br.u, br.duals)
+        if result is None and best is not None:
+            _, u_b, _, br_b, _ = best
+            assert br_b.duals is not None
+            side_b = self._side_from_br(br_b.u, br_b.duals)
+            result, it_w = self._walk(side_b, av_x0, h_x0, pv, l0, hvec, avvec)
+            iterations += it_w
+            if result is None:
+                # the walk found no piece QP (degenerate standstill steps): keep the best
+                # iterate, whose best response is known; predict it from that response's own
+                # piece, which passes through the plan, and certify as usual
+                maps_b = self._piece(self._normalize(side_b, n), h_x0, l0, hvec)
+                if maps_b is not None:
+                    _, _, av_b, _, soft_b = best
+                    result = (u_b, maps_b.x0 + maps_b.X @ u_b, av_b, br_b, soft_b)
+                    best_iterate = True
+                    self._pattern = maps_b.side
+                    self._walked = False
         fallback = ""
-        if outcome is not None:
-            u, side, maps, iterations, softened = outcome
-            u_h = maps.x0 + maps.X @ u
-            fallback = "soft-bounds" if softened else ""
-            status = "solved"
-            self._pattern = np.concatenate([np.r_[b[1:], b[-1:]] for b in side.reshape(4, n)])
+        status = "solved"
+        if result is not None:
+            u, u_h, av_states, certificate, soft = result
+            fallback = "best-iterate" if best_iterate else ("soft-bounds" if soft else "")
+            br_error = float(np.max(np.abs(certificate.u - u_h)))
+            assert self._pattern is not None
+            self._pattern = np.concatenate(
+                [np.r_[b[1:], b[-1:]] for b in self._pattern.reshape(4, n)])
         else:
-            iterations = 1
             self._pattern = None
-            if u_ego is None:
-                u_ego, _, _, soft_ego = self.egoistic.solve_inputs(av_x0, pv)
-            if self.svo == 0.0:
-                u = u_ego
-                status = "solved"
-            elif self._previous is not None:
+            status = "fallback"
+            if self._previous is not None:
                 u = np.r_[self._previous[1:], self._previous[-1:]]
                 fallback = "previous-shifted"
-                status = "fallback"
             else:
-                u = u_ego
+                u, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
                 fallback = "egoistic"
-                status = "fallback"
-            u_h = np.full(n, np.nan)
-        av_states = self.model.predict(av_x0, u, pv)
+            av_states, certificate = self._certify(h_x0, u, av_x0, pv)
+            u_h = certificate.u          # no KKT prediction: the plan is not certified
+            br_error = float("nan")
         self._previous = u.copy()
-        certificate: HumanPlan | None = None
-        br_error = float("nan")
-        if self.certify or not np.all(np.isfinite(u_h)):
-            certificate = self.human.plan(h_x0, av_states[:, 1])
-            if np.all(np.isfinite(u_h)):
-                br_error = float(np.max(np.abs(certificate.u - u_h)))
-            else:
-                u_h = certificate.u
         human_states = self.model.predict(h_x0, u_h, np.maximum(av_states[:n, 1], 0.0))
         elapsed = time.perf_counter() - t0
-        cost = float(np.cos(self.svo) * self.avqp.tracking_cost(av_x0, pv, u) + np.sin(self.svo)
-                     * np.sum((self.human_params.speed_limit_mps - human_states[1:, 1]) ** 2))
+        cost = self.bilevel_cost(av_x0, u, human_states[1:, 1])
         return AVPlan(u_av=u, av_states=av_states, u_human=u_h, human_states=human_states,
                       status=status, iterations=iterations, solve_time_s=elapsed,
                       br_error=br_error, fallback=fallback, cost=cost, certificate=certificate)

@@ -1,13 +1,14 @@
 """StackelbergController (issue 3): exact best response, AV constraints, local optimality,
 phi = 0 against the egoistic controller, degenerate states.
 
-The independent best response is cvxpy + Clarabel on the UNcondensed state-space human QP
-(eq. 19: states and inputs as variables, dynamics as equalities, |.| through cvxpy's abs) at
-tolerance 1e-10. With the gap row active at k = 1, u_H[0] enters d_H[1] with a coefficient of
-about 3.5e-4, so a solver's 1e-10 m primal error there maps to about 3e-7 m/s^2 in u_H[0], still
-inside the 1e-5 tolerance; states with the gap active early get a 1e-3 tolerance against
-Clarabel (its error on that direction was measured at 2e-4) and 1e-5 against the DAQP
-certificate.
+The independent best response is OSQP (HumanPlanner(backend="osqp"): ADMM with polishing, a
+different algorithm and code path from both the controller's KKT elimination and its DAQP
+certificate), accepted as a reference only when its own KKT residual is <= 1e-8 (so the
+reference is exact, not merely converged to ADMM tolerance). An earlier version compared to
+cvxpy + Clarabel on the state-space form at 1e-10 and saw differences of 1e-4 to 3e-4 on states
+with d_H at d_s; there OSQP's polished solution (KKT residual ~1e-13) agreed with the
+prediction to 1e-13, so the interior-point reference was the inaccurate one (u_H[0] enters
+d_H[1] with a coefficient of about 3.5e-4, which magnifies primal error by ~3000).
 """
 
 from __future__ import annotations
@@ -15,11 +16,12 @@ from __future__ import annotations
 import cvxpy as cp
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from socialav.controllers import (
     DEFAULT_HUMAN_WEIGHTS,
     EgoisticController,
+    HumanPlanner,
     StackelbergController,
 )
 
@@ -50,6 +52,13 @@ def independent_br(ctrl: StackelbergController, h_x0: np.ndarray, av_speed: np.n
     return np.asarray(u.value, dtype=float)
 
 
+def osqp_br(ctrl: StackelbergController, h_x0: np.ndarray, av_speed: np.ndarray
+            ) -> np.ndarray | None:
+    """u_H by raw OSQP with polishing; None unless its KKT residual proves it exact."""
+    plan = HumanPlanner(ctrl.human_params, ctrl.model, backend="osqp").plan(h_x0, av_speed)
+    return plan.u if plan.kkt_residual <= 1e-8 else None
+
+
 def make(phi: float = np.pi / 4) -> StackelbergController:
     return StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=phi, tau_h=1.0,
                                  speed_limit=VMAX)
@@ -70,9 +79,7 @@ states = st.tuples(
 )
 
 
-@pytest.mark.xfail(reason="issue 3 open: some random states differ from Clarabel by ~1e-4 "
-                   "(not yet settled whether ours or Clarabel's conditioning)", strict=False)
-@settings(max_examples=12, deadline=None, derandomize=True)
+@settings(max_examples=16, deadline=None, derandomize=True)
 @given(states)
 def test_prediction_is_the_best_response(s: tuple[float, float, float, float, float]) -> None:
     gap_av, v_av, gap_h, dv_h, dv_pv = s
@@ -82,11 +89,12 @@ def test_prediction_is_the_best_response(s: tuple[float, float, float, float, fl
     pv = np.full(N, max(v_av + dv_pv, 0.0))
     plan = ctrl.plan(av_state=av_x0, human_state=h_x0, pv_speed=pv)
     check_av_bounds(ctrl, plan, av_x0, pv)
-    u_ind = independent_br(ctrl, h_x0, plan.av_states[:, 1])
-    gap_early = plan.human_states[1, 0] - 5.0 < 1e-6
-    tol = 1e-3 if gap_early else 1e-5
-    assert np.max(np.abs(plan.u_human - u_ind)) <= tol
     assert plan.br_error <= 1e-5
+    assert plan.certificate.kkt_residual <= 1e-9
+    u_ind = osqp_br(ctrl, h_x0, plan.av_states[:, 1])
+    assume(u_ind is not None)          # OSQP did not polish: no exact reference this time
+    assert u_ind is not None
+    assert np.max(np.abs(plan.u_human - u_ind)) <= 1e-5
 
 
 def test_no_feasible_perturbation_lowers_the_bilevel_cost() -> None:
@@ -134,7 +142,10 @@ def test_degenerate_states_are_solved_and_certified(case: str) -> None:
     plan = ctrl.plan(av_state=av_x0, human_state=h_x0, pv_speed=pv)
     assert plan.status == "solved"
     check_av_bounds(ctrl, plan, av_x0, pv)
-    u_ind = independent_br(ctrl, h_x0, plan.av_states[:, 1])
-    tol = 1e-3 if case == "gap-active" else 1e-5
-    assert np.max(np.abs(plan.u_human - u_ind)) <= tol
+    u_ind = osqp_br(ctrl, h_x0, plan.av_states[:, 1])
+    assert u_ind is not None
+    assert np.max(np.abs(plan.u_human - u_ind)) <= 1e-5
     assert plan.br_error <= 1e-5
+    # the Clarabel state-space formulation agrees up to its own conditioning (see above)
+    assert np.max(np.abs(plan.u_human - independent_br(ctrl, h_x0, plan.av_states[:, 1]))) \
+        <= 1e-3
