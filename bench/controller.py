@@ -100,7 +100,7 @@ def main_run(pv: np.ndarray) -> None:
     ks = np.arange(0, tr.n_steps, stride)[:N_BASELINE]
     human = HumanPlanner(ctrl.human_params, ctrl.model)
     n = ctrl.model.horizon
-    times, ratios = [], []
+    times, ratios, full_ratios, diffs = [], [], [], []
     for k in ks:
         av_x0 = np.array([tr.gap_m[k, 0], tr.speed_mps[k, 0], tr.accel_mps2[k, 0]])
         h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
@@ -110,6 +110,14 @@ def main_run(pv: np.ndarray) -> None:
         times.append(time.perf_counter() - t1)
         c_ours = nested_cost(ctrl, human, av_x0, h_x0, prev, tr.plans[int(k)].u_av)
         ratios.append(c_ours / c_nested if c_nested > 0 else 1.0)
+        diffs.append((c_ours - c_nested, c_ours, c_nested, int(k)))
+        # the same state solved cold with the piece walk run to convergence (up to 50 pieces)
+        full = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=phi, tau_h=1.0,
+                                     speed_limit=ctrl.human_params.speed_limit_mps,
+                                     max_piece_iterations=50)
+        u_full = full.plan(av_x0, h_x0, prev).u_av
+        c_full = nested_cost(ctrl, human, av_x0, h_x0, prev, u_full)
+        full_ratios.append(c_ours / c_full if c_full > 0 else 1.0)
     r = np.array(ratios)
     print(f"== nested baseline (SLSQP + HumanPlanner per evaluation) on {ks.size} states "
           f"(every {stride}th step)")
@@ -118,6 +126,14 @@ def main_run(pv: np.ndarray) -> None:
     print(f"bilevel cost ours / nested: median {np.median(r):.4f}  min {r.min():.4f}  "
           f"max {r.max():.4f}  ours lower on {int((r < 1 - 1e-6).sum())}, higher on "
           f"{int((r > 1 + 1e-6).sum())}")
+    worst = max(diffs)
+    print(f"largest absolute excess ours - nested: {worst[0]:.4g} (ours {worst[1]:.6g}, nested "
+          f"{worst[2]:.6g}, step {worst[3]}); worst ratio at step "
+          f"{diffs[int(np.argmax(r))][3]} (ours {diffs[int(np.argmax(r))][1]:.4g}, nested "
+          f"{diffs[int(np.argmax(r))][2]:.4g})")
+    fr = np.array(full_ratios)
+    print(f"bilevel cost ours (in the loop, one piece QP per step) / full walk (cold, up to 50 "
+          f"pieces): median {np.median(fr):.6f}  max {fr.max():.6f}")
 
 
 def angles_run(pv: np.ndarray) -> None:

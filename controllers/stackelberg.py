@@ -50,7 +50,7 @@ from .params import AVParams, HumanParams, HumanWeights
 # in the spirit of real-time iteration schemes. Pass a larger value for the full walk.
 MAX_PIECE_ITERATIONS = 1
 LICQ_TOL = 1e-9       # relative pivot below which an active human row is dependent
-FIXED_POINT_ITERATIONS = 4
+FIXED_POINT_ITERATIONS = 3
 CONVERGED_TOL = 1e-7  # m/s^2: piece prediction vs the re-solved best response
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
 REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
@@ -480,6 +480,9 @@ class StackelbergController:
         side: np.ndarray | None = self._pattern
         iterations = 0
         best_iterate = False
+        # In the kink regime (the last step's optimum was on a piece boundary) the fixed point
+        # does not settle, so a failed warm walk restarts the walk, not the fixed point.
+        kink = self._walked
         best: tuple[float, np.ndarray, np.ndarray, HumanPlan, bool] | None = None
         result: tuple[np.ndarray, np.ndarray, np.ndarray, HumanPlan, bool] | None = None
         if side is not None and self._walked:
@@ -495,7 +498,8 @@ class StackelbergController:
             if br.status == "solved" and br.duals is not None:
                 side = self._side_from_br(br.u, br.duals)
                 best = (self._true_cost(av_x0, pv, u_ego, br), u_ego, av_states, br, False)
-        for _ in range(FIXED_POINT_ITERATIONS if side is not None and result is None else 0):
+        fixed_point = side is not None and result is None and not kink
+        for _ in range(FIXED_POINT_ITERATIONS if fixed_point else 0):
             assert side is not None
             side = self._normalize(side, n)
             maps = self._piece(side, h_x0, l0, hvec)
