@@ -34,6 +34,14 @@ def residual_matrix(tau_h_s: float) -> np.ndarray:
     ])
 
 
+def residual_jacobians(prediction_gammas: tuple[np.ndarray, np.ndarray, np.ndarray],
+                       tau_h_s: float) -> np.ndarray:
+    """R (4, N, N): d r_j[k] / d u[i] for the four residuals at k = 1..N, from the model's
+    input-to-state prediction blocks (Gamma rows of d, v, a; LongitudinalModel.selector)."""
+    e = residual_matrix(tau_h_s)
+    return np.stack([sum(e[j, c] * prediction_gammas[c] for c in range(3)) for j in range(4)])
+
+
 def residual_offsets(
     av_speed: np.ndarray, speed_limit_mps: float, standstill_gap_m: float
 ) -> np.ndarray:

@@ -20,7 +20,13 @@ import cvxpy as cp
 import numpy as np
 
 from . import qp
-from .features import ABS_FEATURE, SQUARED, residual_matrix, residual_offsets
+from .features import (
+    ABS_FEATURE,
+    SQUARED,
+    residual_jacobians,
+    residual_matrix,
+    residual_offsets,
+)
 from .model import LongitudinalModel
 from .params import HumanParams
 
@@ -58,10 +64,9 @@ class HumanQP:
 
     def __post_init__(self) -> None:
         n = self.model.horizon
-        e = residual_matrix(self.params.tau_h_s)
-        gam = [self.model.selector(c)[1] for c in range(3)]
-        # R[j] (N, N): d r_j / d u
-        r = np.stack([sum(e[j, c] * gam[c] for c in range(3)) for j in range(4)])
+        gd, gv, ga = (self.model.selector(c)[1] for c in range(3))
+        gam = [gd, gv, ga]
+        r = residual_jacobians((gd, gv, ga), self.params.tau_h_s)   # R[j] = d r_j / d u
         w = self.params.weights.as_array()
         p = np.zeros((2 * n, 2 * n))
         for j in np.flatnonzero(SQUARED):
@@ -159,6 +164,7 @@ class HumanPlanner:
         n = self.model.horizon
         q0, lo0, hi0 = self.qp.vectors(np.array([20.0, 10.0, 0.0]), np.full(n + 1, 10.0))
         self._h_dense = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE)])
+        self._a_dense = np.array(self.qp.A)        # writable copy for DAQP
         self._h_retry = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE_RETRY)])
         self._solver: qp.QPSolver | None = None
         if backend == "osqp":
@@ -188,7 +194,7 @@ class HumanPlanner:
         n = self.model.horizon
         soft = np.zeros(4 * n, dtype=bool)
         soft[2 * n:3 * n] = True
-        res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi, soft_rows=soft)
+        res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, soft_rows=soft)
         return res.x, ("solved-soft" if res.ok else res.status), res.iterations
 
     def plan(self, human_state: np.ndarray, lead_speed: np.ndarray) -> HumanPlan:
@@ -205,12 +211,12 @@ class HumanPlanner:
             if self._solver is not None:
                 res, _ = self._solver.solve(q, lo, hi)
             else:
-                res = qp.solve_dense(self._h_dense, q, self.qp.A, lo, hi, primal_tol=PRIMAL_TOL)
+                res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL)
                 if not res.ok:
-                    res = qp.solve_dense(self._h_retry, q, self.qp.A, lo, hi,
+                    res = qp.solve_dense(self._h_retry, q, self._a_dense, lo, hi,
                                          primal_tol=PRIMAL_TOL)
                 if not res.ok:
-                    res = qp.solve_dense(self._h_retry, q, self.qp.A, lo, hi)
+                    res = qp.solve_dense(self._h_retry, q, self._a_dense, lo, hi)
                 if res.ok:
                     res = qp.polish(self.qp.P, q, self.qp.A, lo, hi, res) or res
             z, y, status, iters = res.x, res.y, res.status, res.iterations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import osqp
@@ -162,9 +163,10 @@ def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
     sense = np.zeros(lo_.shape[0], dtype=np.int32)
     if soft_rows is not None:
         sense[n_simple:][soft_rows] = SENSE_SOFT
+    # DAQP wants C-contiguous, writable buffers; np.require copies only when needed
+    req: list[Literal["C", "W"]] = ["C", "W"]
     x, _, flag, info = daqp.solve(
-        np.array(h, dtype=float, order="C"), np.array(f, dtype=float), np.array(a, dtype=float,
-                                                                                 order="C"),
+        np.require(h, float, req), np.require(f, float, req), np.require(a, float, req),
         hi_, lo_, sense, eps_prox=0.0, primal_tol=primal_tol)
     status = "solved" if flag in (1, 2) else ("infeasible" if flag == -1 else f"daqp-{flag}")
     return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),

@@ -170,7 +170,7 @@ class StackelbergController:
         qlin0 = q0[:n] + self._w_rd * (sigma @ self._r3)
         qlin_u = self._jq_u
         e = np.vstack([self._r3[bi], self._gd_h[gap], self._gvh[v_act]])
-        if e.shape[0] > 1:
+        if e.shape[0] > 1 and v_act.any() and (gap.any() or bi.any()):
             # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
             # r_rd = 0 by both); keep a linearly independent subset of the active rows and
             # let the dropped ones become inactive rows whose feasibility the region keeps
@@ -512,7 +512,12 @@ class StackelbergController:
             if not res.ok:
                 break
             u = res.x.copy()
-            av_states, br = self._certify(h_x0, u, av_x0, pv)
+            if best is not None and np.array_equal(u, best[1]):
+                # same plan as before (always so at phi = 0, where the piece does not enter
+                # the cost): its best response is already known
+                _, _, av_states, br, _ = best
+            else:
+                av_states, br = self._certify(h_x0, u, av_x0, pv)
             if br.status != "solved" or br.duals is None:
                 break
             pred = maps.x0 + maps.X @ u

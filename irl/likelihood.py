@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..controllers import features
 from ..controllers.features import (
     ABS_FEATURE,
     SQUARED,
@@ -40,10 +41,9 @@ _SQ = np.flatnonzero(SQUARED)
 
 
 def residual_jacobians(model: LongitudinalModel, tau_h_s: float) -> np.ndarray:
-    """R (4, N, N): d r_j[k] / d u[i] for the four residuals at k = 1..N."""
-    e = residual_matrix(tau_h_s)
-    gam = [model.selector(c)[1] for c in range(3)]
-    return np.stack([sum(e[j, c] * gam[c] for c in range(3)) for j in range(4)])
+    """R (4, N, N): d r_j[k] / d u[i] (features.residual_jacobians for this model)."""
+    gd, gv, ga = (model.selector(c)[1] for c in range(3))
+    return features.residual_jacobians((gd, gv, ga), tau_h_s)
 
 
 def window_residuals(
