@@ -51,7 +51,8 @@ def _table(doc: dict) -> str:
 def register(app: typer.Typer) -> None:
     @app.command("evaluate")
     def evaluate(
-        scenario: Annotated[str, typer.Option(help="commute | ngsim | ngsim:EVENT_ID")] = "commute",
+        scenario: Annotated[str, typer.Option(
+            help="commute | ngsim | ngsim:EVENT_ID, or a comma-separated list")] = "commute",
         svo: Annotated[str, typer.Option(help="comma-separated angles in radians, numbers or pi/K")]
         = PAPER_SVO,
         fit: Annotated[str | None, typer.Option(help="fit_id of an IRL fit (default: newest)")]

@@ -81,8 +81,11 @@ def _from_profile(name: str, pv: np.ndarray, limit: float | None = None) -> Scen
 def resolve_scenarios(spec: str, db: Path | None = None, pv_csv: Path | None = None
                       ) -> list[Scenario]:
     """``commute``, ``ngsim`` (the leader of every NGSIM event in the database), ``ngsim:ID``,
-    or ``csv`` with ``pv_csv`` (a ``t_s, speed_mps`` file)."""
+    a comma-separated list of these (``commute,ngsim`` is the full sweep), or ``pv_csv`` (a
+    ``t_s, speed_mps`` file, which replaces the scenario)."""
     spec = spec.strip()
+    if "," in spec and pv_csv is None:
+        return [s for part in spec.split(",") for s in resolve_scenarios(part, db, None)]
     if pv_csv is not None:
         return [_from_profile(f"csv:{Path(pv_csv).name}", read_profile_csv(Path(pv_csv)))]
     if spec == "commute":
