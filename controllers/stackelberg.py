@@ -51,7 +51,8 @@ from .params import AVParams, HumanParams, HumanWeights
 MAX_PIECE_ITERATIONS = 1
 LICQ_TOL = 1e-9       # relative pivot below which an active human row is dependent
 FIXED_POINT_ITERATIONS = 3
-CONVERGED_TOL = 1e-7  # m/s^2: piece prediction vs the re-solved best response
+CONVERGED_TOL = 1e-7
+WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected  # m/s^2: piece prediction vs the re-solved best response
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
 REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
 ACTIVE_TOL = 1e-8    # primal activity tolerance when reading a pattern off a best response
@@ -125,6 +126,7 @@ class StackelbergController:
         self._pattern: np.ndarray | None = None
         self._walked = False
         self._walk_next: np.ndarray | None = None
+        self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
         self._previous: np.ndarray | None = None
         self._last_pv = np.zeros(n)
 
@@ -432,6 +434,14 @@ class StackelbergController:
         u, side_w, maps, it_w, soft = walk
         av_states, br = self._certify(h_x0, u, av_x0, pv)
         if br.status not in ("solved", "solved-soft"):
+            return None, it_w
+        pred = maps.x0 + maps.X @ u
+        if float(np.max(np.abs(pred - br.u))) > WALK_ACCEPT_TOL:
+            # The piece's prediction disagrees with the re-solved best response although the
+            # plan satisfies the piece's region rows (seen on a few I-80 steps with d_H within
+            # 1e-5 m of d_s; cause not yet understood). Reject the walk; the step goes on down
+            # the ladder (fixed point, best iterate), which predicts from a verified piece.
+            self.rejected_walks += 1
             return None, it_w
         self._pattern = side_w if self._walk_next is None else self._walk_next
         self._walked = True
