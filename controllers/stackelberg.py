@@ -51,8 +51,8 @@ from .params import AVParams, HumanParams, HumanWeights
 MAX_PIECE_ITERATIONS = 1
 LICQ_TOL = 1e-9       # relative pivot below which an active human row is dependent
 FIXED_POINT_ITERATIONS = 3
-CONVERGED_TOL = 1e-7
-WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected  # m/s^2: piece prediction vs the re-solved best response
+CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the re-solved best response
+WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
 REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
 ACTIVE_TOL = 1e-8    # primal activity tolerance when reading a pattern off a best response
