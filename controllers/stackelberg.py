@@ -12,21 +12,25 @@ QPs over pieces of the best response:
   their sign: affine inequalities in u (the piece's region).
 * In a piece the bilevel problem is a small QP in u (N variables): the AV's cost with v_H(u)
   substituted, the AV's bounds, and the region rows. It is solved with DAQP.
-* If region rows bind at the piece's optimum, the optimum wants to cross into a neighbouring
-  piece: binding inactive rows join W, binding multiplier-sign rows leave it. The old optimum
-  lies on the common boundary, so it is feasible in the new piece and the cost never rises.
-  Stop when no region row binds: the plan is then a local optimum of the bilevel problem.
-* Degenerate (biactive) rows are handled on purpose: the |.| slack's two rows are both active at
-  zero headway error, which is a piece of its own (r_rd = 0 held as an equality, valid while both
-  multipliers are non-positive); a gap row active with zero multiplier sits on a boundary that a
-  flip crosses without changing the plan.
-* Warm start: the previous step's final pattern, shifted one step. If that piece is empty, the
-  pattern of the human's best response to the egoistic plan (which lies in its own piece by
-  construction).
-* Every plan is certified by an independent re-solve of the human's QP (HumanPlanner, DAQP with
-  an exact polish) for the chosen AV plan; br_error is the inf-norm difference of the human
-  inputs. Fallback ladder (never an exception): AV state bounds softened -> previous plan
-  shifted -> egoistic plan.
+* Per control step (``plan``): first a fixed point over patterns (piece QP with the AV's bounds
+  only, then an independent re-solve of the human's QP for that plan; stop when the piece's
+  prediction equals it, which certifies the plan as the piece optimum inside its piece). At a
+  kink of the best response the fixed point does not settle; then a region-constrained walk:
+  binding inactive rows join W, binding multiplier-sign rows leave it, and since the old
+  optimum lies on the common boundary the cost never rises. The walk runs
+  ``max_piece_iterations`` piece QPs per step (default 1) and the next step continues it from
+  the shifted pattern (real-time iteration); later pieces changed the cost by 7.5e-5 (median)
+  relative on the commute.
+* Degenerate rows are handled on purpose: the |.| slack's two rows are both active at zero
+  headway error, a piece of its own (r_rd = 0 as an equality, multiplier in [-w_rd, w_rd]); a
+  gap row active with zero multiplier is a boundary a flip crosses; at standstill the gap rows
+  are implied by the v >= 0 rows, so a pivoted QR keeps an independent subset (LICQ repair).
+* Every plan is certified by an independent re-solve of the human's QP (HumanPlanner: DAQP
+  with an exact polish) for the chosen AV plan; br_error is the inf-norm difference of the
+  human inputs, and the re-solve is returned as ``plan.certificate`` (the loop uses it as HV0's
+  response). A walk result whose prediction fails that check is rejected. Fallback ladder
+  (never an exception): AV bounds softened -> best certified iterate -> previous plan shifted
+  -> egoistic plan.
 """
 
 from __future__ import annotations
@@ -55,7 +59,6 @@ CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the re-solved best response
 WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
 REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
-ACTIVE_TOL = 1e-8    # primal activity tolerance when reading a pattern off a best response
 
 
 @dataclass(frozen=True)
@@ -400,22 +403,6 @@ class StackelbergController:
         # stopped by the cap: the next step continues the walk from the next piece
         self._walk_next = side
         return (*best, self.max_piece_iterations, softened)
-
-    def _best_response(self, h_x0: np.ndarray, lead: np.ndarray
-                       ) -> tuple[np.ndarray, np.ndarray] | None:
-        """The human's best response (DAQP + exact polish, as HumanPlanner) and its duals."""
-        q, lo, hi = self.hqp.vectors(h_x0, np.maximum(lead, 0.0))
-        res = qp.solve_dense(self.human._h_dense, q, self.hqp.A, lo, hi,
-                             primal_tol=REGION_PRIMAL_TOL)
-        if not res.ok:
-            res = qp.solve_dense(self.human._h_retry, q, self.hqp.A, lo, hi,
-                                 primal_tol=REGION_PRIMAL_TOL)
-        if not res.ok:
-            res = qp.solve_dense(self.human._h_retry, q, self.hqp.A, lo, hi)
-        if not res.ok:
-            return None
-        res = qp.polish(self.hqp.P, q, self.hqp.A, lo, hi, res) or res
-        return res.x, res.y
 
     def _side_from_br(self, z: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The active pattern of a best response: rows with a nonzero dual are active."""
