@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from socialav.controllers.params import HumanWeights
 from socialav.irl.fit import FitOptions, estimate_tau_h, fit_weights
 from socialav.irl.synthetic import sample_demonstrations
+from socialav.pipeline.store import EventSamples
 
 TRUE = HumanWeights(acceleration=10.0, desired_speed=0.5, relative_speed=5.0,
                     relative_distance=3.0)
@@ -32,19 +31,9 @@ def test_fit_rejects_bad_tau() -> None:
         fit_weights(windows, -1.0)
 
 
-@dataclass(frozen=True)
-class _Event:
-    event_id: int
-    gap_m: np.ndarray
-    speed_mps: np.ndarray
-    accel_mps2: np.ndarray
-    lead_speed_mps: np.ndarray
-    speed_limit_mps: np.ndarray
-
-
-def _event(gap: np.ndarray, speed: np.ndarray) -> _Event:
+def _event(gap: np.ndarray, speed: np.ndarray) -> EventSamples:
     z = np.zeros_like(gap)
-    return _Event(1, gap, speed, z, speed, speed)
+    return EventSamples(1, np.arange(gap.size) * 0.1, gap, speed, z, speed, speed)
 
 
 def test_tau_h_is_a_low_percentile_of_time_headway() -> None:

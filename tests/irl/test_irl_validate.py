@@ -2,22 +2,18 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import pytest
 from socialav.controllers.params import DEFAULT_HUMAN_WEIGHTS, IDMParams
 from socialav.irl.validate import calibrate_idm, error_figures, replay_human, simulate_idm
+from socialav.pipeline.store import EventSamples
 
 
-@dataclass(frozen=True)
-class _Event:
-    event_id: int
-    gap_m: np.ndarray
-    speed_mps: np.ndarray
-    accel_mps2: np.ndarray
-    lead_speed_mps: np.ndarray
-    speed_limit_mps: np.ndarray
+def _samples(event_id: int, gap_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
+             lead_speed_mps: np.ndarray, speed_limit_mps: np.ndarray) -> EventSamples:
+    """An event record as the store returns it (time axis at dt = 0.1 s)."""
+    return EventSamples(event_id, np.arange(len(gap_m)) * 0.1, gap_m, speed_mps, accel_mps2,
+                        lead_speed_mps, speed_limit_mps)
 
 
 def _leader(n: int, phase: float) -> np.ndarray:
@@ -25,12 +21,12 @@ def _leader(n: int, phase: float) -> np.ndarray:
     return 12.0 + 4.0 * np.sin(0.15 * t + phase)
 
 
-def _idm_events(params: IDMParams, n_events: int = 4, n: int = 400) -> list[_Event]:
+def _idm_events(params: IDMParams, n_events: int = 4, n: int = 400) -> list[EventSamples]:
     leads = [_leader(n, p) for p in np.linspace(0.0, 3.0, n_events)]
-    seeds = [_Event(i, np.full(n, 20.0), np.full(n, lead[0]), np.zeros(n), lead,
+    seeds = [_samples(i, np.full(n, 20.0), np.full(n, lead[0]), np.zeros(n), lead,
                     np.full(n, lead.max())) for i, lead in enumerate(leads)]
     runs = simulate_idm(params, seeds)
-    return [_Event(e.event_id, r.gap_m, r.speed_mps, np.gradient(r.speed_mps, 0.1),
+    return [_samples(e.event_id, r.gap_m, r.speed_mps, np.gradient(r.speed_mps, 0.1),
                    e.lead_speed_mps, e.speed_limit_mps) for e, r in zip(seeds, runs, strict=True)]
 
 
@@ -54,7 +50,7 @@ def test_idm_calibration_recovers_idm_data() -> None:
 def test_human_replay_follows_a_smooth_leader() -> None:
     n = 200
     lead = _leader(n, 0.0)
-    event = _Event(1, np.full(n, 5.0 + 1.0 * 12.0), np.full(n, lead[0]), np.zeros(n), lead,
+    event = _samples(1, np.full(n, 5.0 + 1.0 * 12.0), np.full(n, lead[0]), np.zeros(n), lead,
                    np.full(n, lead.max()))
     run = replay_human(event, DEFAULT_HUMAN_WEIGHTS, 1.0)
     assert run.gap_m.shape == (n,)
