@@ -173,3 +173,14 @@ def share_above(values: np.ndarray, threshold: float = HARD_ACCEL_MPS2) -> float
     """Share of finite samples with |value| > threshold (0 for no samples)."""
     finite = values[np.isfinite(values)]
     return float(np.mean(np.abs(finite) > threshold)) if finite.size else 0.0
+
+
+def quality_figures(accel_raw: np.ndarray, accel_smoothed: np.ndarray,
+                    samples: pd.DataFrame) -> dict[str, float | int]:
+    """The data-quality block of an ingest summary: share of |a| > 4 m/s^2 before and after
+    smoothing, and the number of event samples with a negative gap."""
+    return {
+        "share_abs_accel_gt_4_raw": share_above(accel_raw),
+        "share_abs_accel_gt_4_smoothed": share_above(accel_smoothed),
+        "negative_gap_samples": int((samples["gap_m"] < 0).sum()),
+    }

@@ -27,11 +27,11 @@ from .base import (
     Progress,
     event_table,
     no_progress,
+    quality_figures,
     read_bytes,
     read_csv_bytes,
     require_columns,
     require_numeric,
-    share_above,
 )
 
 KIND = "ngsim-pairs"
@@ -173,11 +173,7 @@ def load(path: Path, *, progress: Progress = no_progress, **_: Any) -> AdapterOu
         "event_samples": len(samples),
         "splits": {str(k): int(v) for k, v in events["split"].value_counts().items()},
         "smoothing": "none (the pairs are already reconstructed trajectories)",
-        "quality": {
-            "share_abs_accel_gt_4_raw": share_above(accel_all),
-            "share_abs_accel_gt_4_smoothed": share_above(accel_all),
-            "negative_gap_samples": int((samples["gap_m"] < 0).sum()),
-        },
+        "quality": quality_figures(accel_all, accel_all, samples),
     }
     progress("done", 1.0)
     return AdapterOutput(

@@ -44,6 +44,7 @@ from .base import (
     event_table,
     first_line,
     no_progress,
+    quality_figures,
     read_bytes,
     read_csv_bytes,
     require_columns,
@@ -355,11 +356,9 @@ def load(
         "min_event_s": min_event_s,
         "smoothing": SMOOTHING,
         "quality": {
-            "share_abs_accel_gt_4_raw": share_above(accel_raw),
-            "share_abs_accel_gt_4_smoothed": share_above(acc_s),
+            **quality_figures(accel_raw, acc_s, samples),
             "share_abs_accel_gt_4_raw_in_events": share_above(accel_raw[rows]),
             "share_abs_accel_gt_4_smoothed_in_events": share_above(acc_s[rows]),
-            "negative_gap_samples": int((samples["gap_m"] < 0).sum()),
         },
     }
     progress("done", 1.0)

@@ -24,11 +24,11 @@ from .base import (
     event_table,
     lead_speed_limit,
     no_progress,
+    quality_figures,
     read_bytes,
     read_csv_bytes,
     require_columns,
     require_numeric,
-    share_above,
 )
 
 KIND = "sim-demos"
@@ -116,11 +116,7 @@ def load(path: Path, *, progress: Progress = no_progress, **_: Any) -> AdapterOu
         "drivers": int(frame["driver_id"].nunique()),
         "speed_limit": "from the file" if has_limit else "max of the leader's speed per run",
         "smoothing": "none (simulator states are exact)",
-        "quality": {
-            "share_abs_accel_gt_4_raw": share_above(accel),
-            "share_abs_accel_gt_4_smoothed": share_above(accel),
-            "negative_gap_samples": int((samples["gap_m"] < 0).sum()),
-        },
+        "quality": quality_figures(accel, accel, samples),
     }
     progress("done", 1.0)
     return AdapterOutput(
