@@ -9,7 +9,6 @@ import numpy as np
 
 DT_S = 0.1
 HORIZON = 30
-FEET_TO_M = 0.3048
 
 
 def _check_positive(owner: str, **values: float) -> None:

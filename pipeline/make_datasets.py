@@ -26,7 +26,9 @@ import numpy as np
 import pandas as pd
 from socialav.controllers.human import HumanPlanner
 from socialav.controllers.model import LongitudinalModel
-from socialav.controllers.params import DT_S, FEET_TO_M, HumanParams, HumanWeights
+from socialav.controllers.params import DT_S, HumanParams, HumanWeights
+
+from .adapters.base import FEET_TO_M
 
 SEED = 20240413
 SECTION_FT = 1650.0

@@ -10,7 +10,7 @@ from __future__ import annotations
 import gzip
 import io
 import zipfile
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -20,18 +20,15 @@ import pandas as pd
 
 from ..errors import InputError
 
+# Source units live in the adapters only: everything after an adapter is SI.
+FEET_TO_M = 0.3048
+
 # |a| above this is implausible for a passenger car; its share is a data-quality figure.
 HARD_ACCEL_MPS2 = 4.0
-
-Progress = Callable[[str, float], None]
 
 SAMPLE_COLUMNS = (
     "event", "k", "t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps", "speed_limit_mps",
 )
-
-
-def no_progress(_stage: str, _fraction: float) -> None:
-    """A progress callback that ignores its reports."""
 
 
 @dataclass(frozen=True)

@@ -19,14 +19,14 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from socialav.controllers.params import DT_S, FEET_TO_M
+from socialav.controllers.params import DT_S
 
 from ..errors import InputError
+from ..progress import Progress, no_progress
 from .base import (
+    FEET_TO_M,
     AdapterOutput,
-    Progress,
     event_table,
-    no_progress,
     quality_figures,
     read_bytes,
     read_csv_bytes,

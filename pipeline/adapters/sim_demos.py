@@ -18,12 +18,11 @@ import pandas as pd
 from socialav.controllers.params import DT_S
 
 from ..errors import InputError
+from ..progress import Progress, no_progress
 from .base import (
     AdapterOutput,
-    Progress,
     event_table,
     lead_speed_limit,
-    no_progress,
     quality_figures,
     read_bytes,
     read_csv_bytes,

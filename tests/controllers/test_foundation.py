@@ -22,7 +22,6 @@ from socialav.controllers import (
 from socialav.controllers.features import feature_values, residuals
 from socialav.controllers.idm import idm_acceleration, idm_equilibrium_gap, idm_step
 from socialav.controllers.model import continuous_matrices
-from socialav.controllers.params import FEET_TO_M
 
 MODEL = LongitudinalModel()
 N = MODEL.horizon
@@ -106,12 +105,6 @@ def test_records_reject_bad_values() -> None:
         AVParams(gap_min_m=50.0)
     with pytest.raises(ValueError, match="tau_h_s"):
         HumanParams(tau_h_s=0.0)
-
-
-@given(st.floats(0.0, 1e5, allow_nan=False))
-def test_feet_round_trip(feet: float) -> None:
-    assert (feet * FEET_TO_M) / FEET_TO_M == pytest.approx(feet, rel=1e-12, abs=1e-12)
-    assert FEET_TO_M == 0.3048
 
 
 def _reference_human(params: HumanParams, x0: np.ndarray, lead: np.ndarray) -> np.ndarray:
