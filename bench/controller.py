@@ -58,24 +58,23 @@ def nested_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndar
     """Bilevel cost (eq. 7) of AV inputs u with the human's best response re-solved."""
     av_states = ctrl.model.predict(av_x0, u, pv)
     br = human.plan(h_x0, av_states[:, 1])
-    c_e = ctrl.avqp.tracking_cost(av_x0, pv, u)
-    c_c = float(np.sum((ctrl.human_params.speed_limit_mps - br.states[1:, 1]) ** 2))
-    return float(np.cos(ctrl.svo) * c_e + np.sin(ctrl.svo) * c_c)
+    return ctrl.bilevel_cost(av_x0, pv, u, br.states[1:, 1])
 
 
 def nested_plan(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
                 h_x0: np.ndarray, pv: np.ndarray) -> tuple[np.ndarray, float]:
     """SLSQP on u_AV from the egoistic plan; returns (u, cost)."""
-    n = ctrl.model.horizon
+    rows = ctrl.avqp.rows
     u0, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
     _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
     g = ctrl.avqp.G
-    cons = [{"type": "ineq", "fun": lambda u: g @ u - lo[n:], "jac": lambda u: g},
-            {"type": "ineq", "fun": lambda u: hi[n:] - g @ u, "jac": lambda u: -g}]
+    lo_g, hi_g = lo[rows.states], hi[rows.states]
+    cons = [{"type": "ineq", "fun": lambda u: g @ u - lo_g, "jac": lambda u: g},
+            {"type": "ineq", "fun": lambda u: hi_g - g @ u, "jac": lambda u: -g}]
     res = minimize(lambda u: nested_cost(ctrl, human, av_x0, h_x0, pv, u), u0, method="SLSQP",
-                   bounds=list(zip(lo[:n], hi[:n], strict=True)), constraints=cons,
-                   options={"maxiter": 100, "ftol": 1e-9})
-    u = np.clip(res.x, lo[:n], hi[:n])
+                   bounds=list(zip(lo[rows.inputs], hi[rows.inputs], strict=True)),
+                   constraints=cons, options={"maxiter": 100, "ftol": 1e-9})
+    u = np.clip(res.x, lo[rows.inputs], hi[rows.inputs])
     return u, nested_cost(ctrl, human, av_x0, h_x0, pv, u)
 
 

@@ -49,11 +49,65 @@ class AVPlan:
 
 
 @dataclass(frozen=True)
+class AVRows:
+    """Layout of the AV's QP for horizon N. Bounds and duals: [inputs (N simple bounds); gap
+    rows; speed rows; acceleration rows; extra rows (a bilevel piece's region)], each state block
+    over k = 1..N. ``G`` holds the state rows alone: ``G[rows.in_g(rows.speed)]`` = Gv."""
+
+    horizon: int
+
+    @property
+    def inputs(self) -> slice:
+        return slice(0, self.horizon)
+
+    @property
+    def gap(self) -> slice:
+        return slice(self.horizon, 2 * self.horizon)
+
+    @property
+    def speed(self) -> slice:
+        return slice(2 * self.horizon, 3 * self.horizon)
+
+    @property
+    def accel(self) -> slice:
+        return slice(3 * self.horizon, 4 * self.horizon)
+
+    @property
+    def states(self) -> slice:
+        """All state rows: gap, speed, acceleration."""
+        return slice(self.horizon, 4 * self.horizon)
+
+    @property
+    def extra(self) -> slice:
+        """Rows appended after the AV's own (a piece's region rows)."""
+        return slice(4 * self.horizon, None)
+
+    def in_g(self, rows: slice) -> slice:
+        """The same state rows as rows of G (which has no input block)."""
+        n = self.horizon
+        return slice(rows.start - n, None if rows.stop is None else rows.stop - n)
+
+
+@dataclass(frozen=True)
+class AVInstant:
+    """The AV's side of one planning instant: state (3,), PV preview (N,), the QP's q (N,), lo
+    and hi (4N, ``AVRows``) and the CTH residual at u = 0, c_e (N,)."""
+
+    x0: np.ndarray
+    pv: np.ndarray
+    q: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    ce: np.ndarray
+
+
+@dataclass(frozen=True)
 class AVQP:
     """Condensed data of the AV's QP for one model, parameter set and speed cap v_max.
 
-    Decision u (N,). Cost 1/2 u'Hu + q'u with H = 2 (Re'Re + eps I). Bounds vector layout:
-    [u (N simple bounds); d rows (N); v rows (N); a rows (N)], rows of ``G`` = [Gd; Gv; Ga].
+    Decision u (N,). Cost 1/2 u'Hu + q'u with H = 2 (Re'Re + eps I). Bounds vector layout
+    (``AVRows``): [u (N simple bounds); d rows (N); v rows (N); a rows (N)], rows of ``G`` =
+    [Gd; Gv; Ga].
     """
 
     model: LongitudinalModel
@@ -73,6 +127,10 @@ class AVQP:
         for name, value in (("H", h), ("G", g), ("Re", re)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+
+    @property
+    def rows(self) -> AVRows:
+        return AVRows(self.model.horizon)
 
     def free_response(self, x0: np.ndarray, pv_speed: np.ndarray) -> np.ndarray:
         n = self.model.horizon
@@ -96,9 +154,18 @@ class AVQP:
                              self.v_max_mps - free[:, 1], p.accel_max_mps2 - free[:, 2]])
         return q, lo, hi
 
+    def instant(self, x0: np.ndarray, pv_speed: np.ndarray) -> AVInstant:
+        q, lo, hi = self.vectors(x0, pv_speed)
+        return AVInstant(x0=x0, pv=pv_speed, q=q, lo=lo, hi=hi,
+                         ce=self.tracking_constant(x0, pv_speed))
+
     def tracking_cost(self, x0: np.ndarray, pv_speed: np.ndarray, u: np.ndarray) -> float:
         """C_e for inputs u, with the input regularization."""
-        r = self.Re @ u + self.tracking_constant(x0, pv_speed)
+        return self.tracking_cost_from(self.tracking_constant(x0, pv_speed), u)
+
+    def tracking_cost_from(self, c_e: np.ndarray, u: np.ndarray) -> float:
+        """C_e for inputs u, given the CTH residual at u = 0 (``tracking_constant``)."""
+        r = self.Re @ u + c_e
         return float(r @ r + self.params.input_weight * u @ u)
 
     def violation(self, x0: np.ndarray, pv_speed: np.ndarray, u: np.ndarray) -> float:
@@ -123,12 +190,13 @@ def solve_av_qp(avqp: AVQP, h: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np
         g = np.vstack([g, extra_rows])
         lo = np.concatenate([lo, extra_lo])
         hi = np.concatenate([hi, extra_hi])
+    rows = avqp.rows
     n = avqp.model.horizon
     res = qp.solve_dense(h, q, g, lo, hi, n_simple=n)
     if res.ok:
         return res, False
     soft = np.zeros(g.shape[0], dtype=bool)
-    soft[: 3 * n] = True
+    soft[rows.in_g(rows.states)] = True
     return qp.solve_dense(h, q, g, lo, hi, n_simple=n, soft_rows=soft), True
 
 

@@ -49,11 +49,58 @@ class HumanPlan:
 
 
 @dataclass(frozen=True)
+class HumanRows:
+    """Layout of the human QP for horizon N: the 4N rows of A (and of the bounds and duals)
+    and the 2N columns of z = [u, s]."""
+
+    horizon: int
+
+    @property
+    def slack_up(self) -> slice:
+        """s >= r_rd at k = 1..N."""
+        return slice(0, self.horizon)
+
+    @property
+    def slack_dn(self) -> slice:
+        """s >= -r_rd at k = 1..N."""
+        return slice(self.horizon, 2 * self.horizon)
+
+    @property
+    def slacks(self) -> slice:
+        """Both slack rows: slack_up then slack_dn."""
+        return slice(0, 2 * self.horizon)
+
+    @property
+    def gap(self) -> slice:
+        """d_H >= d_s at k = 1..N."""
+        return slice(2 * self.horizon, 3 * self.horizon)
+
+    @property
+    def speed(self) -> slice:
+        """v_min <= v_H <= v_max at k = 1..N."""
+        return slice(3 * self.horizon, 4 * self.horizon)
+
+    @property
+    def count(self) -> int:
+        return 4 * self.horizon
+
+    @property
+    def z_u(self) -> slice:
+        """The inputs u in z."""
+        return slice(0, self.horizon)
+
+    @property
+    def z_s(self) -> slice:
+        """The |.| slacks s in z."""
+        return slice(self.horizon, 2 * self.horizon)
+
+
+@dataclass(frozen=True)
 class HumanQP:
     """Condensed data of eq. 19 for one (model, params): fixed P, A and affine q, l, u.
 
-    Rows of A: [0, N) slack above r_rd, [N, 2N) slack above -r_rd, [2N, 3N) gap >= d_s,
-    [3N, 4N) v_min <= v <= v_max.
+    Rows of A and columns of z as in ``HumanRows``: slack above r_rd, slack above -r_rd,
+    gap >= d_s, v_min <= v <= v_max; z = [u, s].
     """
 
     model: LongitudinalModel
@@ -64,21 +111,22 @@ class HumanQP:
 
     def __post_init__(self) -> None:
         n = self.model.horizon
+        rows = HumanRows(n)
+        u, s = rows.z_u, rows.z_s
         gd, gv, ga = (self.model.selector(c)[1] for c in range(3))
-        gam = [gd, gv, ga]
         r = residual_jacobians((gd, gv, ga), self.params.tau_h_s)   # R[j] = d r_j / d u
         w = self.params.weights.as_array()
         p = np.zeros((2 * n, 2 * n))
         for j in np.flatnonzero(SQUARED):
-            p[:n, :n] += 2.0 * w[j] * r[j].T @ r[j]
+            p[u, u] += 2.0 * w[j] * r[j].T @ r[j]
         eye = np.eye(n)
-        a = np.zeros((4 * n, 2 * n))
-        a[:n, :n] = -r[ABS_FEATURE]
-        a[:n, n:] = eye
-        a[n:2 * n, :n] = r[ABS_FEATURE]
-        a[n:2 * n, n:] = eye
-        a[2 * n:3 * n, :n] = gam[0]
-        a[3 * n:, :n] = gam[1]
+        a = np.zeros((rows.count, 2 * n))
+        a[rows.slack_up, u] = -r[ABS_FEATURE]
+        a[rows.slack_up, s] = eye
+        a[rows.slack_dn, u] = r[ABS_FEATURE]
+        a[rows.slack_dn, s] = eye
+        a[rows.gap, u] = gd
+        a[rows.speed, u] = gv
         for name, value in (("P", p), ("A", a), ("R", r)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
@@ -86,6 +134,10 @@ class HumanQP:
     @property
     def horizon(self) -> int:
         return self.model.horizon
+
+    @property
+    def rows(self) -> HumanRows:
+        return HumanRows(self.horizon)
 
     def free_response(self, x0: np.ndarray, lead_speed: np.ndarray) -> np.ndarray:
         """States x_H[1..N] (N, 3) with u = 0, for v_P = lead_speed[0..N-1]."""
@@ -104,21 +156,22 @@ class HumanQP:
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, l, u for the human state x0 and the AV speeds lead_speed = v_AV[0..N] (N+1,)."""
         n = self.horizon
+        rows = self.rows
         p = self.params
         w = p.weights.as_array()
         c = self.residual_constants(x0, lead_speed)
         q = np.zeros(2 * n)
         for j in np.flatnonzero(SQUARED):
-            q[:n] += 2.0 * w[j] * self.R[j].T @ c[j]
-        q[n:] = w[ABS_FEATURE]
+            q[rows.z_u] += 2.0 * w[j] * self.R[j].T @ c[j]
+        q[rows.z_s] = w[ABS_FEATURE]
         free = self.free_response(x0, lead_speed)
-        lo = np.empty(4 * n)
-        hi = np.full(4 * n, np.inf)
-        lo[:n] = c[ABS_FEATURE]
-        lo[n:2 * n] = -c[ABS_FEATURE]
-        lo[2 * n:3 * n] = p.standstill_gap_m - free[:, 0]
-        lo[3 * n:] = p.v_min_mps - free[:, 1]
-        hi[3 * n:] = p.speed_limit_mps - free[:, 1]
+        lo = np.empty(rows.count)
+        hi = np.full(rows.count, np.inf)
+        lo[rows.slack_up] = c[ABS_FEATURE]
+        lo[rows.slack_dn] = -c[ABS_FEATURE]
+        lo[rows.gap] = p.standstill_gap_m - free[:, 0]
+        lo[rows.speed] = p.v_min_mps - free[:, 1]
+        hi[rows.speed] = p.speed_limit_mps - free[:, 1]
         return q, lo, hi
 
     def constant_cost(self, x0: np.ndarray, lead_speed: np.ndarray) -> float:
@@ -175,14 +228,15 @@ class HumanPlanner:
 
     def _build_cvxpy(self) -> None:
         n = self.model.horizon
+        rows = self.qp.rows
         z = cp.Variable(2 * n)
         self._q_par = cp.Parameter(2 * n)
-        self._lo_par = cp.Parameter(4 * n)
+        self._lo_par = cp.Parameter(rows.count)
         self._hi_par = cp.Parameter(2 * n)  # finite upper bounds only: the speed rows
-        p_half = np.linalg.cholesky(self.qp.P[:n, :n] + 1e-12 * np.eye(n)).T
+        p_half = np.linalg.cholesky(self.qp.P[rows.z_u, rows.z_u] + 1e-12 * np.eye(n)).T
         a = self.qp.A
-        objective = cp.Minimize(0.5 * cp.sum_squares(p_half @ z[:n]) + self._q_par @ z)
-        constraints = [a @ z >= self._lo_par, a[3 * n:] @ z <= self._hi_par[n:]]
+        objective = cp.Minimize(0.5 * cp.sum_squares(p_half @ z[rows.z_u]) + self._q_par @ z)
+        constraints = [a @ z >= self._lo_par, a[rows.speed] @ z <= self._hi_par[n:]]
         self._z = z
         self._cvx_problem = cp.Problem(objective, constraints)
 
@@ -191,9 +245,9 @@ class HumanPlanner:
         """Fallback when the hard problem is infeasible (e.g. the gap already a hair below d_s
         behind a stopped AV): the gap rows d_H >= d_s become DAQP soft constraints.
         Returns z and status "solved-soft"."""
-        n = self.model.horizon
-        soft = np.zeros(4 * n, dtype=bool)
-        soft[2 * n:3 * n] = True
+        rows = self.qp.rows
+        soft = np.zeros(rows.count, dtype=bool)
+        soft[rows.gap] = True
         res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, soft_rows=soft)
         return res.x, ("solved-soft" if res.ok else res.status), res.iterations
 
@@ -222,22 +276,22 @@ class HumanPlanner:
             z, y, status, iters = res.x, res.y, res.status, res.iterations
             if not res.ok:
                 z, status, iters = self._solve_soft(q, lo, hi)
-                y = np.full(4 * n, np.nan)
+                y = np.full(self.qp.rows.count, np.nan)
         else:
             assert self._cvx_problem is not None
             self._q_par.value = q
             self._lo_par.value = lo
-            self._hi_par.value = np.concatenate([np.zeros(n), hi[3 * n:]])
+            self._hi_par.value = np.concatenate([np.zeros(n), hi[self.qp.rows.speed]])
             self._cvx_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7,
                                     eps_rel=1e-7, polishing=True, max_iter=20000)
             status = str(self._cvx_problem.status)
             status = "solved" if status == "optimal" else status
             z = np.asarray(self._z.value, dtype=float) if self._z.value is not None else \
                 np.full(2 * n, np.nan)
-            y = np.full(4 * n, np.nan)
+            y = np.full(self.qp.rows.count, np.nan)
             iters = int(self._cvx_problem.solver_stats.num_iters or 0)
         elapsed = time.perf_counter() - t0
-        u = z[:n]
+        u = z[self.qp.rows.z_u]
         states = self.model.predict(x0, u, lead[:n])
         cost = float(0.5 * z @ self.qp.P @ z + q @ z + self.qp.constant_cost(x0, lead))
         kkt = qp.kkt_residual(self.qp.P, q, self.qp.A, lo, hi, z, y) if np.all(

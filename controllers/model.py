@@ -14,6 +14,11 @@ from scipy.linalg import expm
 from .params import VehicleParams
 
 
+def shift_inputs(u: np.ndarray) -> np.ndarray:
+    """A plan over the horizon moved one step on: u[1:], then its last value held."""
+    return np.r_[u[1:], u[-1:]]
+
+
 def continuous_matrices(rho_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A, B, D of eq. 2-3 in continuous time."""
     a = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, -1.0 / rho_s]])

@@ -13,6 +13,8 @@ d_H[1] with a coefficient of about 3.5e-4, which magnifies primal error by ~3000
 
 from __future__ import annotations
 
+import copy
+
 import cvxpy as cp
 import numpy as np
 import pytest
@@ -109,7 +111,7 @@ def test_no_feasible_perturbation_lowers_the_bilevel_cost() -> None:
         vs = ctrl.model.predict(av_x0, u, pv)[:, 1]
         uh = independent_br(ctrl, h_x0, vs)
         vh = ctrl.model.predict(h_x0, uh, np.maximum(vs[:N], 0.0))[1:, 1]
-        return ctrl.bilevel_cost(av_x0, u, vh)
+        return ctrl.bilevel_cost(av_x0, pv, u, vh)
 
     base = cost(plan.u_av)
     rng = np.random.default_rng(0)
@@ -149,3 +151,53 @@ def test_degenerate_states_are_solved_and_certified(case: str) -> None:
     # the Clarabel state-space formulation agrees up to its own conditioning (see above)
     assert np.max(np.abs(plan.u_human - independent_br(ctrl, h_x0, plan.av_states[:, 1]))) \
         <= 1e-3
+
+
+def test_reset_controller_plans_like_a_fresh_one() -> None:
+    """reset() forgets the whole warm start: after a run of steps, the reset controller plans
+    exactly (bit for bit) as a fresh one, while without the reset the same states plan
+    differently (so there was a warm start to forget)."""
+    rng = np.random.default_rng(3)
+
+    def draw() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = rng.uniform(0.0, 20.0)
+        h_v = max(v + rng.uniform(-2.0, 2.0), 0.0)
+        return (np.array([rng.uniform(6.0, 40.0), v, 0.0]),
+                np.array([5.0 + rng.uniform(0.0, 1.5) * h_v, h_v, 0.0]),
+                np.clip(v + rng.uniform(-3.0, 3.0) + np.cumsum(rng.uniform(-0.4, 0.4, N)),
+                        0.0, VMAX))
+
+    def make_walker() -> StackelbergController:
+        return StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0,
+                                     speed_limit=VMAX, max_piece_iterations=3)
+
+    used = make_walker()
+    for _ in range(40):
+        used.plan(*draw())
+    kept = copy.deepcopy(used)
+    used.reset()
+    fresh = make_walker()
+    assert used.rejected_walks == fresh.rejected_walks == 0
+    differs = False
+    for _ in range(15):
+        state = draw()
+        a, b, c = used.plan(*state), fresh.plan(*state), kept.plan(*state)
+        for name in ("u_av", "u_human", "av_states", "human_states"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), name
+        assert (a.iterations, a.fallback, a.status) == (b.iterations, b.fallback, b.status)
+        assert np.array_equal(a.br_error, b.br_error, equal_nan=True)
+        differs |= not np.array_equal(c.u_av, b.u_av) or c.iterations != b.iterations
+    assert differs
+
+
+@pytest.mark.parametrize("field", ["av_state", "human_state", "pv_speed"])
+def test_non_finite_input_is_a_value_error_not_a_plan(field: str) -> None:
+    """DESIGN.md: plan() raises ValueError on non-finite states or PV speeds."""
+    ctrl = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0,
+                                 speed_limit=30.0)
+    args = {"av_state": np.array([25.0, 20.0, 0.0]), "human_state": np.array([30.0, 20.0, 0.0]),
+            "pv_speed": np.full(30, 21.0)}
+    args[field] = args[field].copy()
+    args[field][1] = np.nan
+    with pytest.raises(ValueError, match=field):
+        ctrl.plan(**args)
