@@ -41,6 +41,14 @@ def idm_step(params: IDMParams, gap_m: np.ndarray, speed_mps: np.ndarray,
     Returns (gap, speed, accel) after the step; the leader's speed is held over the step.
     """
     acc = idm_acceleration(params, gap_m, speed_mps, lead_speed_mps)
+    return idm_advance(gap_m, speed_mps, acc, lead_speed_mps, dt_s)
+
+
+def idm_advance(gap_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,
+                lead_speed_mps: np.ndarray, dt_s: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ballistic update of ``idm_step`` for a given acceleration: (gap, speed, applied)."""
+    acc = accel_mps2
     # Cap the step so a vehicle that would reverse stops exactly (Treiber & Kesting's rule).
     v_new = speed_mps + acc * dt_s
     stop = v_new < 0

@@ -1,16 +1,30 @@
-"""The closed mixed-traffic loop PV -> AV -> HV0 -> HV1..HV3, written once (DESIGN.md).
+"""The closed loop, written once (DESIGN.md): a lead profile and a chain of followers.
 
-Each step: the AV plans and applies u_AV[0]; HV0 best-responds to the AV's plan (the
-Stackelberg assumption) and applies u_H[0]; HV1-HV3 apply IDM; the PV follows its profile.
-Every follower's gap evolves with its leader's speed at the start of the step held over the
-step (the ZOH convention of eq. 2-3). Initial state: every vehicle at the PV's initial speed,
-at its own equilibrium gap.
+Each step k, front to back: the lead vehicle's speed comes from its profile (a scenario, or a
+recorded NGSIM leader); every follower decides its input from its own state, what it sees of
+the vehicle ahead (``Ahead``) and the state of the vehicle behind (which only a leader-aware
+planner such as the Stackelberg AV uses); then every follower steps its own dynamics with its
+leader's speed at the start of the step held over the step (the ZOH convention of eq. 2-3).
+
+One preview rule (``Ahead.preview_mps``, v_L[0..N]): behind the profile, the profile's own
+future (perfect preview, the last value held past its end); behind a planner that shares its
+plan (the AV), that plan's speeds; behind any other vehicle, its current speed held.
+
+Two uses of the same loop: the paper's platoon PV -> AV -> HV0 -> HV1..HV3 (``simulate``;
+initial state: every vehicle at the PV's initial speed, at its own equilibrium gap) and
+validation's replay of one human behind a recorded leader (``irl.validate.replay_human``;
+initial state: the recorded one).
+
+The human's fallback ladder, for a step whose QP fails (``HumanFollower``): the previous plan
+shifted, else ``brake`` (``HUMAN_BRAKE_MPS2`` while moving, 0 at standstill). The AV's ladder
+lives in its controller and is recorded from ``AVPlan.fallback``.
 """
 
 from __future__ import annotations
 
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -18,8 +32,8 @@ import numpy as np
 
 from .av import AVPlan
 from .human import HumanPlan, HumanPlanner
-from .idm import idm_acceleration, idm_equilibrium_gap, idm_step
-from .model import LongitudinalModel
+from .idm import idm_acceleration, idm_advance, idm_equilibrium_gap
+from .model import LongitudinalModel, shift_inputs
 from .params import AVParams, HumanParams, IDMParams
 
 VEHICLES: tuple[str, ...] = ("PV", "AV", "HV0", "HV1", "HV2", "HV3")
@@ -28,9 +42,71 @@ VEHICLE_LENGTH_M = 5.0
 # Floor of 1 - (v/v_s)^delta used for the IDM's initial gap when the PV starts at the speed
 # limit (the exact equilibrium gap is then unbounded).
 IDM_EQUILIBRIUM_FLOOR = 0.05
+# The human's last rung when its QP fails with no previous plan: a firm, lag-filtered brake.
+HUMAN_BRAKE_MPS2 = -4.0
+SOLVED = ("solved", "solved-soft")
 
 FALLBACK_CODES: tuple[str, ...] = ("", "soft-bounds", "previous-shifted", "egoistic", "brake",
                                    "best-iterate")
+
+
+def preview(profile: np.ndarray, k: int, length: int) -> np.ndarray:
+    """profile[k..k+length-1], the last value held past the end of the profile."""
+    window = profile[k:k + length]
+    if window.shape[0] < length:
+        window = np.concatenate([window, np.full(length - window.shape[0], profile[-1])])
+    return window
+
+
+def pv_preview(pv_speed: np.ndarray, k: int, horizon: int) -> np.ndarray:
+    """The PV's speeds v_PV[k..k+N-1] (the AV's preview, DESIGN.md)."""
+    return preview(pv_speed, k, horizon)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """What a follower does at one step, and what the vehicle behind can see of it.
+
+    ``br_error``: for a planner that predicts the follower behind it (the Stackelberg AV), its
+    certificate (inf-norm of predicted - re-solved u_H); for that follower, the inf-norm of the
+    leader's prediction minus its own response. NaN where there is no prediction.
+    """
+
+    u_mps2: float
+    status: str = "solved"
+    fallback: str = ""
+    solve_time_s: float = 0.0
+    iterations: int = 0
+    br_error: float = math.nan
+    plan_speed_mps: np.ndarray | None = None    # own planned speeds v[0..N], shared behind
+    predicted_u_mps2: np.ndarray | None = None  # the follower behind, as this planner predicts
+    certificate: HumanPlan | None = None        # that follower's best response, if solved
+    certificate_for: HumanParams | None = None  # ... for a human with these parameters
+    plan: AVPlan | None = None
+
+
+@dataclass(frozen=True)
+class Ahead:
+    """What a follower sees ahead: its leader's speed now, the preview v_L[0..N] (module
+    docstring) and the leader's decision this step (None behind the profile)."""
+
+    speed_mps: float
+    preview_mps: np.ndarray
+    leader: Decision | None = None
+
+
+class Follower(Protocol):
+    """One vehicle of the chain: its equilibrium, its decision, its own dynamics."""
+
+    def equilibrium_state(self, speed_mps: float) -> np.ndarray: ...
+
+    def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None
+               ) -> Decision: ...
+
+    def advance(self, state: np.ndarray, u_mps2: float, lead_speed_mps: float, dt_s: float
+                ) -> tuple[np.ndarray, float]: ...
+
+    def final_accel(self, state: np.ndarray, lead_speed_mps: float) -> float: ...
 
 
 class AVController(Protocol):
@@ -43,51 +119,254 @@ class AVController(Protocol):
              pv_speed: np.ndarray) -> AVPlan: ...
 
 
+class _LaggedVehicle:
+    """Dynamics of eq. 2-3 (actuation lag), for the AV and the human."""
+
+    model: LongitudinalModel
+
+    def advance(self, state: np.ndarray, u_mps2: float, lead_speed_mps: float, dt_s: float
+                ) -> tuple[np.ndarray, float]:
+        return self.model.step(state, u_mps2, lead_speed_mps), u_mps2
+
+    def final_accel(self, state: np.ndarray, lead_speed_mps: float) -> float:
+        return float(state[2])
+
+
+class AVFollower(_LaggedVehicle):
+    """The AV: plans with its controller, shares its plan and its prediction of the human."""
+
+    def __init__(self, controller: AVController) -> None:
+        self.controller = controller
+        self.model = controller.model
+        self.human_params: HumanParams | None = getattr(controller, "human_params", None)
+
+    def equilibrium_state(self, speed_mps: float) -> np.ndarray:
+        p = self.controller.params
+        return np.array([p.standstill_gap_m + p.tau_r_s * speed_mps, speed_mps, 0.0])
+
+    def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None) -> Decision:
+        n = self.model.horizon
+        human = behind if behind is not None else np.full(3, np.nan)
+        plan = self.controller.plan(state, human, ahead.preview_mps[:n])
+        certificate = plan.certificate if isinstance(plan.certificate, HumanPlan) else None
+        return Decision(
+            u_mps2=float(plan.u_av[0]), status=plan.status, fallback=plan.fallback,
+            solve_time_s=plan.solve_time_s, iterations=plan.iterations, br_error=plan.br_error,
+            plan_speed_mps=plan.av_states[:, 1], predicted_u_mps2=plan.u_human,
+            certificate=certificate, certificate_for=self.human_params, plan=plan)
+
+
+class HumanFollower(_LaggedVehicle):
+    """A human driving by its QP (eq. 19). Behind a planner that already solved this human's
+    best response (same parameters), that certificate is its response (no second solve)."""
+
+    def __init__(self, planner: HumanPlanner, *, reuse_certificate: bool = True) -> None:
+        self.planner = planner
+        self.model = planner.model
+        self.reuse_certificate = reuse_certificate
+        self._previous: np.ndarray | None = None
+
+    def equilibrium_state(self, speed_mps: float) -> np.ndarray:
+        p = self.planner.params
+        return np.array([p.standstill_gap_m + p.tau_h_s * speed_mps, speed_mps, 0.0])
+
+    def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None) -> Decision:
+        lead = ahead.leader
+        elapsed = 0.0
+        br_error = math.nan
+        if (self.reuse_certificate and lead is not None and lead.certificate is not None
+                and lead.certificate_for == self.planner.params):
+            response = lead.certificate
+            br_error = lead.br_error
+        else:
+            t0 = time.perf_counter()
+            response = self.planner.plan(state, ahead.preview_mps)
+            elapsed = time.perf_counter() - t0
+            predicted = lead.predicted_u_mps2 if lead is not None else None
+            if predicted is not None and np.all(np.isfinite(predicted)):
+                br_error = float(np.max(np.abs(response.u - predicted)))
+        fallback = ""
+        if response.status in SOLVED and np.all(np.isfinite(response.u)):
+            self._previous = response.u
+            u0 = float(response.u[0])
+        elif self._previous is not None:
+            self._previous = shift_inputs(self._previous)
+            u0 = float(self._previous[0])
+            fallback = "previous-shifted"
+        else:
+            u0 = HUMAN_BRAKE_MPS2 if state[1] > 0 else 0.0
+            fallback = "brake"
+        return Decision(u_mps2=u0, status=response.status, fallback=fallback,
+                        solve_time_s=elapsed, iterations=response.iterations, br_error=br_error)
+
+
+class IDMFollower:
+    """An IDM vehicle (eq. 21): integrates the IDM acceleration directly (no actuation lag)."""
+
+    def __init__(self, params: IDMParams) -> None:
+        self.params = params
+
+    def equilibrium_state(self, speed_mps: float) -> np.ndarray:
+        p, v = self.params, speed_mps
+        ratio = max(1.0 - (v / p.desired_speed_mps) ** p.delta, IDM_EQUILIBRIUM_FLOOR)
+        gap = (p.standstill_gap_m + v * p.time_headway_s) / np.sqrt(ratio)
+        if v < p.desired_speed_mps and ratio > IDM_EQUILIBRIUM_FLOOR:
+            gap = idm_equilibrium_gap(p, v)
+        return np.array([gap, v, 0.0])
+
+    def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None) -> Decision:
+        return Decision(u_mps2=float(idm_acceleration(self.params, state[:1], state[1:2],
+                                                      np.array([ahead.speed_mps]))[0]))
+
+    def advance(self, state: np.ndarray, u_mps2: float, lead_speed_mps: float, dt_s: float
+                ) -> tuple[np.ndarray, float]:
+        g, v, a = idm_advance(state[:1], state[1:2], np.array([u_mps2]),
+                              np.array([lead_speed_mps]), dt_s)
+        return np.array([g[0], v[0], a[0]]), float(a[0])
+
+    def final_accel(self, state: np.ndarray, lead_speed_mps: float) -> float:
+        return float(idm_acceleration(self.params, state[:1], state[1:2],
+                                      np.array([lead_speed_mps]))[0])
+
+
 @dataclass(frozen=True)
 class Trace:
-    """A closed-loop run. Arrays over T+1 samples (row 0 initial) and the 5 followers
-    (AV, HV0, HV1, HV2, HV3), except the PV's columns and per-step solver statistics (T,)."""
+    """A closed-loop run over T steps (T+1 samples, row 0 initial) and F followers ``names``.
 
+    Per-step decision statistics are (T, F), one column per follower; the platoon's usual
+    columns are properties (``av_step_s``, ``br_error`` ...)."""
+
+    names: tuple[str, ...]
     t_s: np.ndarray                 # (T+1,)
-    pv_speed_mps: np.ndarray        # (T+1,)
-    gap_m: np.ndarray               # (T+1, 5)
-    speed_mps: np.ndarray           # (T+1, 5)
-    accel_mps2: np.ndarray          # (T+1, 5)
-    position_m: np.ndarray          # (T+1, 6) front bumper, PV first
-    input_mps2: np.ndarray          # (T, 5) commanded input (IDM: applied acceleration)
-    av_step_s: np.ndarray           # (T,) AV planning wall time
-    human_step_s: np.ndarray        # (T,) HV0 planning wall time (0 when the plan's was reused)
-    iterations: np.ndarray          # (T,) AV solver iterations
-    fallback: np.ndarray            # (T,) index into FALLBACK_CODES
-    br_error: np.ndarray            # (T,) inf-norm |u_H predicted - u_H re-solved| (NaN: none)
-    human_status_ok: np.ndarray     # (T,) bool
+    pv_speed_mps: np.ndarray        # (T+1,) the lead profile
+    gap_m: np.ndarray               # (T+1, F)
+    speed_mps: np.ndarray           # (T+1, F)
+    accel_mps2: np.ndarray          # (T+1, F)
+    position_m: np.ndarray          # (T+1, F+1) front bumper, the lead vehicle first
+    input_mps2: np.ndarray          # (T, F) commanded input (IDM: applied acceleration)
+    step_s: np.ndarray              # (T, F) decision wall time (0 for a reused certificate)
+    iterations_by: np.ndarray       # (T, F) solver iterations
+    fallback_by: np.ndarray         # (T, F) index into FALLBACK_CODES
+    br_error_by: np.ndarray         # (T, F) Decision.br_error
+    status_by: np.ndarray           # (T, F) solver status strings
     plans: list[AVPlan] = field(default_factory=list, repr=False)  # kept only if asked
 
     @property
     def n_steps(self) -> int:
         return int(self.input_mps2.shape[0])
 
+    def column(self, name: str) -> int:
+        if name not in self.names:
+            raise KeyError(f"this trace has no vehicle {name!r} (it has {', '.join(self.names)})")
+        return self.names.index(name)
 
-def pv_preview(pv_speed: np.ndarray, k: int, horizon: int) -> np.ndarray:
-    """The PV's speeds v_PV[k..k+N-1], the last value held past the end of the profile."""
-    window = pv_speed[k:k + horizon]
-    if window.shape[0] < horizon:
-        window = np.concatenate([window, np.full(horizon - window.shape[0], pv_speed[-1])])
-    return window
+    @property
+    def av_step_s(self) -> np.ndarray:
+        return self.step_s[:, self.column("AV")]
+
+    @property
+    def human_step_s(self) -> np.ndarray:
+        return self.step_s[:, self.column("HV0")]
+
+    @property
+    def iterations(self) -> np.ndarray:
+        return self.iterations_by[:, self.column("AV")]
+
+    @property
+    def fallback(self) -> np.ndarray:
+        return self.fallback_by[:, self.column("AV")]
+
+    @property
+    def br_error(self) -> np.ndarray:
+        """HV0's response vs the AV's prediction of it (the AV's certificate when reused)."""
+        return self.br_error_by[:, self.column("HV0")]
+
+    @property
+    def human_status_ok(self) -> np.ndarray:
+        return np.isin(self.status_by[:, self.column("HV0")], SOLVED)
+
+
+def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
+             dt_s: float, horizon: int, initial: np.ndarray | None = None,
+             steps: int | None = None, keep_plans: bool = False,
+             progress: Callable[[int, int], None] | None = None) -> Trace:
+    """Run the chain behind ``profile`` (lead speeds at dt) for ``steps`` steps (default: the
+    whole profile). ``initial`` (F, 3) rows [gap, speed, accel]; default each follower's
+    equilibrium at the profile's first speed. Never raises on a solver failure: each
+    follower's fallbacks are recorded per step."""
+    lead = np.asarray(profile, dtype=float)
+    if lead.ndim != 1 or lead.shape[0] < 2:
+        raise ValueError("the lead profile must be 1-D with at least 2 samples")
+    if not np.all(np.isfinite(lead)) or np.any(lead < 0):
+        raise ValueError("the lead profile must be finite and non-negative")
+    total = lead.shape[0] - 1 if steps is None else min(int(steps), lead.shape[0] - 1)
+    names = tuple(name for name, _ in followers)
+    vehicles = [f for _, f in followers]
+    nf = len(vehicles)
+    x = np.zeros((total + 1, nf, 3))
+    x[0] = (np.asarray(initial, dtype=float).reshape(nf, 3) if initial is not None
+            else [f.equilibrium_state(float(lead[0])) for f in vehicles])
+    inputs = np.zeros((total, nf))
+    step_s = np.zeros((total, nf))
+    iters = np.zeros((total, nf), dtype=np.int64)
+    fb = np.zeros((total, nf), dtype=np.int64)
+    br = np.full((total, nf), np.nan)
+    status = np.full((total, nf), "", dtype=object)
+    plans: list[AVPlan] = []
+    for k in range(total):
+        ahead = Ahead(speed_mps=float(lead[k]), preview_mps=preview(lead, k, horizon + 1))
+        decisions: list[Decision] = []
+        for i, f in enumerate(vehicles):
+            behind = x[k, i + 1] if i + 1 < nf else None
+            d = f.decide(x[k, i].copy(), ahead, None if behind is None else behind.copy())
+            decisions.append(d)
+            speed = float(x[k, i, 1])
+            ahead = Ahead(speed_mps=speed, leader=d,
+                          preview_mps=d.plan_speed_mps if d.plan_speed_mps is not None
+                          else np.full(horizon + 1, speed))
+            if keep_plans and d.plan is not None:
+                plans.append(d.plan)
+        lead_speed = float(lead[k])
+        for i, (f, d) in enumerate(zip(vehicles, decisions, strict=True)):
+            x[k + 1, i], inputs[k, i] = f.advance(x[k, i], d.u_mps2, lead_speed, dt_s)
+            lead_speed = float(x[k, i, 1])
+            step_s[k, i] = d.solve_time_s
+            iters[k, i] = d.iterations
+            fb[k, i] = FALLBACK_CODES.index(d.fallback) if d.fallback in FALLBACK_CODES else 1
+            br[k, i] = d.br_error
+            status[k, i] = d.status
+        if progress is not None:
+            progress(k + 1, total)
+    lead_speeds = np.r_[lead[total], x[total, :-1, 1]]
+    for i, f in enumerate(vehicles):
+        x[total, i, 2] = f.final_accel(x[total, i], float(lead_speeds[i]))
+    gap = x[:, :, 0].copy()
+    pos = np.zeros((total + 1, nf + 1))
+    pos[1:, 0] = np.cumsum(lead[:total] * dt_s)
+    for i in range(nf):
+        pos[:, i + 1] = pos[:, i] - VEHICLE_LENGTH_M - gap[:, i]
+    return Trace(names=names, t_s=np.arange(total + 1) * dt_s, pv_speed_mps=lead[:total + 1].copy(),
+                 gap_m=gap, speed_mps=x[:, :, 1].copy(), accel_mps2=x[:, :, 2].copy(),
+                 position_m=pos, input_mps2=inputs, step_s=step_s, iterations_by=iters,
+                 fallback_by=fb, br_error_by=br, status_by=status, plans=plans)
+
+
+def platoon(av: AVController, human: HumanPlanner, idm: IDMParams, *,
+            reuse_certificate: bool = True) -> list[tuple[str, Follower]]:
+    """The paper's chain behind the PV: AV, HV0 (the human's QP), HV1-HV3 (IDM)."""
+    chain: list[tuple[str, Follower]] = [
+        ("AV", AVFollower(av)), ("HV0", HumanFollower(human, reuse_certificate=reuse_certificate))]
+    return chain + [(name, IDMFollower(idm)) for name in FOLLOWERS[2:]]
 
 
 def initial_state(pv_speed0: float, av: AVParams, human: HumanParams, idm: IDMParams
                   ) -> tuple[np.ndarray, np.ndarray]:
     """Gaps and speeds of the five followers at t = 0 (all at the PV's speed, equilibrium gaps)."""
     v = float(pv_speed0)
-    ratio = max(1.0 - (v / idm.desired_speed_mps) ** idm.delta, IDM_EQUILIBRIUM_FLOOR)
-    idm_gap = (idm.standstill_gap_m + v * idm.time_headway_s) / np.sqrt(ratio)
-    if v < idm.desired_speed_mps and ratio > IDM_EQUILIBRIUM_FLOOR:
-        idm_gap = idm_equilibrium_gap(idm, v)
     gaps = np.array([
         av.standstill_gap_m + av.tau_r_s * v,
         human.standstill_gap_m + human.tau_h_s * v,
-        idm_gap, idm_gap, idm_gap,
+        *(IDMFollower(idm).equilibrium_state(v)[0] for _ in FOLLOWERS[2:]),
     ])
     return gaps, np.full(5, v)
 
@@ -95,71 +374,12 @@ def initial_state(pv_speed0: float, av: AVParams, human: HumanParams, idm: IDMPa
 def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner,
              idm: IDMParams, *, keep_plans: bool = False, reuse_certificate: bool = True,
              progress: Callable[[int, int], None] | None = None) -> Trace:
-    """Run the closed loop over the PV profile (speeds at dt). Never raises on a solver failure:
-    the controllers' fallbacks are recorded per step."""
+    """The platoon PV -> AV -> HV0 -> HV1..HV3 over the PV profile (speeds at dt)."""
     pv = np.asarray(pv_speed, dtype=float)
     if pv.ndim != 1 or pv.shape[0] < 2:
         raise ValueError("pv_speed must be a 1-D profile with at least 2 samples")
     if not np.all(np.isfinite(pv)) or np.any(pv < 0):
         raise ValueError("pv_speed must be finite and non-negative")
-    model = av.model
-    dt = model.dt_s
-    n = model.horizon
-    steps = pv.shape[0] - 1
-    gap = np.zeros((steps + 1, 5))
-    speed = np.zeros((steps + 1, 5))
-    accel = np.zeros((steps + 1, 5))
-    inputs = np.zeros((steps, 5))
-    av_s = np.zeros(steps)
-    hum_s = np.zeros(steps)
-    iters = np.zeros(steps, dtype=np.int64)
-    fb = np.zeros(steps, dtype=np.int64)
-    br = np.full(steps, np.nan)
-    hum_ok = np.ones(steps, dtype=bool)
-    gap[0], speed[0] = initial_state(pv[0], av.params, human.params, idm)
-    plans: list[AVPlan] = []
-    shared_human = reuse_certificate and getattr(av, "human_params", None) == human.params
-    for k in range(steps):
-        x_av = np.array([gap[k, 0], speed[k, 0], accel[k, 0]])
-        x_h = np.array([gap[k, 1], speed[k, 1], accel[k, 1]])
-        preview = pv_preview(pv, k, n)
-        plan = av.plan(x_av, x_h, preview)
-        av_s[k] = plan.solve_time_s
-        iters[k] = plan.iterations
-        fb[k] = FALLBACK_CODES.index(plan.fallback) if plan.fallback in FALLBACK_CODES else 1
-        certificate = getattr(plan, "certificate", None)
-        if shared_human and isinstance(certificate, HumanPlan):
-            response = certificate
-            br[k] = plan.br_error
-        else:
-            t0 = time.perf_counter()
-            response = human.plan(x_h, plan.av_states[:, 1])
-            hum_s[k] = time.perf_counter() - t0
-            if np.all(np.isfinite(plan.u_human)):
-                br[k] = float(np.max(np.abs(response.u - plan.u_human)))
-        hum_ok[k] = response.status in ("solved", "solved-soft")
-        u_av = float(plan.u_av[0])
-        u_h = float(response.u[0]) if np.isfinite(response.u[0]) else -float(speed[k, 1] > 0) * 8
-        x_av_next = model.step(x_av, u_av, pv[k])
-        x_h_next = model.step(x_h, u_h, speed[k, 0])
-        gi, vi, ai = idm_step(idm, gap[k, 2:], speed[k, 2:], speed[k, 1:4], dt)
-        gap[k + 1, :2] = x_av_next[0], x_h_next[0]
-        speed[k + 1, :2] = x_av_next[1], x_h_next[1]
-        accel[k + 1, :2] = x_av_next[2], x_h_next[2]
-        gap[k + 1, 2:], speed[k + 1, 2:], accel[k + 1, 2:] = gi, vi, ai
-        inputs[k] = [u_av, u_h, *ai]
-        if keep_plans:
-            plans.append(plan)
-        if progress is not None:
-            progress(k + 1, steps)
-    # IDM vehicles' acceleration at the last sample, for a complete record
-    accel[-1, 2:] = idm_acceleration(idm, gap[-1, 2:], speed[-1, 2:], speed[-1, 1:4])
-    t = np.arange(steps + 1) * dt
-    pos = np.zeros((steps + 1, 6))
-    pos[1:, 0] = np.cumsum(pv[:-1] * dt)
-    for i in range(5):
-        pos[:, i + 1] = pos[:, i] - VEHICLE_LENGTH_M - gap[:, i]
-    return Trace(t_s=t, pv_speed_mps=pv.copy(), gap_m=gap, speed_mps=speed, accel_mps2=accel,
-                 position_m=pos, input_mps2=inputs, av_step_s=av_s, human_step_s=hum_s,
-                 iterations=iters, fallback=fb, br_error=br, human_status_ok=hum_ok,
-                 plans=plans)
+    return run_loop(pv, platoon(av, human, idm, reuse_certificate=reuse_certificate),
+                    dt_s=av.model.dt_s, horizon=av.model.horizon, keep_plans=keep_plans,
+                    progress=progress)

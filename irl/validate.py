@@ -6,8 +6,8 @@ follower in closed loop behind the RECORDED leader (the leader's recorded speed 
 - The IRL human: each step the human plans with ``HumanPlanner`` (the eq. 19 QP, fitted
   weights and tau_H, the event's speed limit) given a perfect preview of the leader's recorded
   speeds v_L[k..k+N] (padded with the last recorded speed past the end of the event), applies
-  u[0], and the exact ZOH model steps with the recorded v_L[k]. A step whose QP fails takes the
-  next input of the previous plan (counted as a fallback; 0 when there is none).
+  u[0], and the exact ZOH model steps with the recorded v_L[k]: ``controllers.loop.run_loop``
+  with one ``HumanFollower`` (its fallback ladder: previous plan shifted, then brake).
   ``max_steps`` caps the replayed steps per event (default: the whole event).
 - The IDM: ``controllers.idm.idm_step`` behind the same leader, calibrated by
   ``scipy.optimize.least_squares`` on the spacing of the TRAINING events (a, b, s0, T, v0 with
@@ -30,9 +30,10 @@ from scipy.optimize import least_squares
 
 from ..controllers.human import HumanPlanner
 from ..controllers.idm import idm_step
+from ..controllers.loop import HumanFollower, run_loop
 from ..controllers.model import LongitudinalModel
 from ..controllers.params import HumanParams, HumanWeights, IDMParams
-from .demos import EventLike, windows_from_events
+from .demos import EventSamples, windows_from_events
 from .fit import mean_log_likelihood
 from .likelihood import DEFAULT_ABS_SMOOTHING_M, DEFAULT_STANDSTILL_GAP_M
 
@@ -87,49 +88,25 @@ class Replay:
             raise ValueError("Replay.gap_m and speed_mps must have the same shape")
 
 
-def _preview(lead: np.ndarray, k: int, n: int) -> np.ndarray:
-    out = lead[k:k + n + 1]
-    if out.size < n + 1:
-        out = np.concatenate([out, np.full(n + 1 - out.size, lead[-1])])
-    return out
-
-
-def replay_human(event: EventLike, weights: HumanWeights, tau_h_s: float, *,
+def replay_human(event: EventSamples, weights: HumanWeights, tau_h_s: float, *,
                  model: LongitudinalModel | None = None,
                  standstill_gap_m: float = DEFAULT_STANDSTILL_GAP_M,
                  max_steps: int | None = None) -> Replay:
-    """Closed-loop replay of the fitted human behind the recorded leader (module docstring)."""
+    """Closed-loop replay of the fitted human behind the recorded leader (module docstring):
+    ``controllers.loop`` with the recorded leader as the profile and one human follower."""
     model = model if model is not None else LongitudinalModel()
-    n = model.horizon
     lead = np.asarray(event.lead_speed_mps, dtype=float)
-    total = lead.size if max_steps is None else min(lead.size, int(max_steps) + 1)
     limit = float(np.max(np.asarray(event.speed_limit_mps, dtype=float)))
     planner = HumanPlanner(HumanParams(weights=weights, tau_h_s=tau_h_s,
                                        standstill_gap_m=standstill_gap_m,
                                        speed_limit_mps=limit), model=model)
-    x = np.array([event.gap_m[0], event.speed_mps[0], event.accel_mps2[0]], dtype=float)
-    states = np.empty((total, 3))
-    states[0] = x
-    previous: np.ndarray | None = None
-    fallbacks = soft = 0
-    for k in range(total - 1):
-        plan = planner.plan(x, _preview(lead, k, n))
-        if plan.status.startswith("solved") and np.all(np.isfinite(plan.u)):
-            soft += plan.status != "solved"
-            previous = plan.u
-            u0 = float(plan.u[0])
-        else:
-            fallbacks += 1
-            if previous is not None and previous.size > 1:
-                previous = previous[1:]
-                u0 = float(previous[0])
-            else:
-                previous = None
-                u0 = 0.0
-        x = model.step(x, u0, float(lead[k]))
-        states[k + 1] = x
-    return Replay(event_id=int(event.event_id), gap_m=states[:, 0].copy(),
-                  speed_mps=states[:, 1].copy(), n_fallbacks=fallbacks, n_soft=soft)
+    x0 = np.array([[event.gap_m[0], event.speed_mps[0], event.accel_mps2[0]]], dtype=float)
+    trace = run_loop(lead, [("HV0", HumanFollower(planner))], dt_s=model.dt_s,
+                     horizon=model.horizon, initial=x0, steps=max_steps)
+    return Replay(event_id=int(event.event_id), gap_m=trace.gap_m[:, 0].copy(),
+                  speed_mps=trace.speed_mps[:, 0].copy(),
+                  n_fallbacks=int(np.count_nonzero(trace.fallback_by[:, 0])),
+                  n_soft=int(np.count_nonzero(trace.status_by[:, 0] == "solved-soft")))
 
 
 def _idm_params(theta: np.ndarray) -> IDMParams:
@@ -150,7 +127,7 @@ class _Batch:
     speed0: np.ndarray
 
 
-def _batch(events: Sequence[EventLike]) -> _Batch:
+def _batch(events: Sequence[EventSamples]) -> _Batch:
     length = max(len(e.gap_m) for e in events)
     shape = (len(events), length)
     lead, gap, speed = np.zeros(shape), np.zeros(shape), np.zeros(shape)
@@ -178,7 +155,7 @@ def _simulate_idm(params: IDMParams, batch: _Batch, dt_s: float
     return gap, speed
 
 
-def simulate_idm(params: IDMParams, events: Sequence[EventLike], *, dt_s: float = 0.1
+def simulate_idm(params: IDMParams, events: Sequence[EventSamples], *, dt_s: float = 0.1
                  ) -> list[Replay]:
     """IDM followers behind the recorded leaders of several events, simulated as one batch."""
     batch = _batch(events)
@@ -199,7 +176,7 @@ class IDMCalibration:
     message: str
 
 
-def calibrate_idm(events: Sequence[EventLike], *, dt_s: float = 0.1, max_nfev: int = 100
+def calibrate_idm(events: Sequence[EventSamples], *, dt_s: float = 0.1, max_nfev: int = 100
                   ) -> IDMCalibration:
     """Fit a, b, s0, T, v0 by least squares on the pooled spacing error (module docstring)."""
     if not events:
@@ -268,8 +245,8 @@ class ValidationReport:
         }
 
 
-def validate(weights: HumanWeights, tau_h_s: float, train_events: Sequence[EventLike],
-             test_events: Sequence[EventLike], *, model: LongitudinalModel | None = None,
+def validate(weights: HumanWeights, tau_h_s: float, train_events: Sequence[EventSamples],
+             test_events: Sequence[EventSamples], *, model: LongitudinalModel | None = None,
              standstill_gap_m: float = DEFAULT_STANDSTILL_GAP_M,
              abs_smoothing_m: float = DEFAULT_ABS_SMOOTHING_M,
              max_steps: int | None = None) -> ValidationReport:
