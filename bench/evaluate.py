@@ -17,19 +17,13 @@ import os
 import statistics
 import tempfile
 import time
-from dataclasses import replace
 from pathlib import Path
 
-from socialav.pipeline.evaluate import (
-    PAPER_SVO,
-    RunConfig,
-    parse_svo_list,
-    resolve_scenarios,
-    run_matrix,
-    run_scenario,
-)
-from socialav.pipeline.fits import load_fit
+from socialav.pipeline.evaluate import PAPER_SVO, parse_svo_list
+from socialav.pipeline.fits import HumanModel, human_model
 from socialav.pipeline.recording import record_run
+from socialav.pipeline.runs import RunConfig, run_matrix, run_scenario
+from socialav.pipeline.scenarios import resolve_scenarios
 
 
 def main() -> None:
@@ -45,17 +39,10 @@ def main() -> None:
     scenarios = resolve_scenarios("commute") + resolve_scenarios("ngsim", args.db)
     if args.limit is not None:
         scenarios = scenarios[:1 + args.limit]
-    if args.max_steps is not None:
-        scenarios = [replace(s, pv_speed_mps=s.pv_speed_mps[:args.max_steps + 1])
-                     for s in scenarios]
-    if args.fit:
-        loaded = load_fit(args.db, args.fit)
-        assert loaded is not None
-        w, tau, fit_id = loaded
-        configs = [RunConfig(svo=a, weights=w, tau_h_s=tau, fit_id=fit_id)
-                   for a in parse_svo_list(PAPER_SVO)]
-    else:
-        configs = [RunConfig(svo=a) for a in parse_svo_list(PAPER_SVO)]
+    scenarios = [s.truncated(args.max_steps) for s in scenarios]
+    human = human_model(args.db, args.fit) if args.fit else HumanModel()
+    configs = [RunConfig(svo=a, weights=human.weights, tau_h_s=human.tau_h_s,
+                         fit_id=human.fit_id) for a in parse_svo_list(PAPER_SVO)]
     steps = sum(s.pv_speed_mps.size - 1 for s in scenarios) * len(configs)
     print(f"sweep: {len(scenarios)} scenarios (commute + {len(scenarios) - 1} NGSIM leaders) x "
           f"{len(configs)} angles = {len(scenarios) * len(configs)} runs, {steps} steps; "

@@ -1,6 +1,6 @@
 """Human-cost learning: demonstrations, the max-entropy likelihood, fitting, validation."""
 
-from .demos import WindowSet, cut_windows, windows_from_events
+from .demos import EventSamples, WindowSet, cut_windows, windows_from_events
 from .fit import FitOptions, FitResult, estimate_tau_h, fit_weights, mean_log_likelihood
 from .likelihood import (
     DEFAULT_ABS_SMOOTHING_M,
@@ -22,8 +22,8 @@ from .validate import (
 )
 
 __all__ = [
-    "DEFAULT_ABS_SMOOTHING_M", "ErrorFigures", "FeatureDerivatives", "FitOptions", "FitResult",
-    "IDMCalibration", "ValidationReport", "WindowSet", "calibrate_idm", "cut_windows",
+    "DEFAULT_ABS_SMOOTHING_M", "ErrorFigures", "EventSamples", "FeatureDerivatives", "FitOptions",
+    "FitResult", "IDMCalibration", "ValidationReport", "WindowSet", "calibrate_idm", "cut_windows",
     "error_figures", "estimate_tau_h", "feature_derivatives", "fit_weights",
     "log_likelihood_and_grad", "mean_log_likelihood", "optimal_inputs", "replay_human",
     "sample_demonstrations", "simulate_idm", "validate", "window_log_likelihood",

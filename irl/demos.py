@@ -14,7 +14,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -148,25 +147,35 @@ def cut_windows(
                      event_id=np.full(starts.size, event_id, dtype=np.int64))
 
 
-class EventLike(Protocol):
-    """Structural type of an event: ``pipeline.store.EventSamples`` satisfies it."""
+@dataclass(frozen=True)
+class EventSamples:
+    """One car-following event as arrays sampled at dt (SI): what the IRL consumes.
 
-    @property
-    def event_id(self) -> int: ...
-    @property
-    def gap_m(self) -> np.ndarray: ...
-    @property
-    def speed_mps(self) -> np.ndarray: ...
-    @property
-    def accel_mps2(self) -> np.ndarray: ...
-    @property
-    def lead_speed_mps(self) -> np.ndarray: ...
-    @property
-    def speed_limit_mps(self) -> np.ndarray: ...
+    The store (``pipeline.store.Store.load_events``) produces it; tests and notebooks may build
+    it directly. All arrays have one value per sample: t_s [s], gap_m [m], speed_mps [m/s],
+    accel_mps2 [m/s^2], lead_speed_mps [m/s], speed_limit_mps [m/s].
+    """
+
+    event_id: int
+    t_s: np.ndarray
+    gap_m: np.ndarray
+    speed_mps: np.ndarray
+    accel_mps2: np.ndarray
+    lead_speed_mps: np.ndarray
+    speed_limit_mps: np.ndarray
+
+    def __post_init__(self) -> None:
+        n = len(self.t_s)
+        for name in ("gap_m", "speed_mps", "accel_mps2", "lead_speed_mps", "speed_limit_mps"):
+            if len(getattr(self, name)) != n:
+                raise ValueError(f"EventSamples.{name} must have {n} samples like t_s")
+
+    def __len__(self) -> int:
+        return len(self.t_s)
 
 
 def windows_from_events(
-    events: Sequence[EventLike], *, model: LongitudinalModel | None = None,
+    events: Sequence[EventSamples], *, model: LongitudinalModel | None = None,
     stride: int | None = None,
 ) -> WindowSet:
     """Windows of every event (see ``cut_windows``), concatenated in event order."""

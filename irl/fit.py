@@ -22,7 +22,7 @@ from scipy.optimize import minimize
 
 from ..controllers.model import LongitudinalModel
 from ..controllers.params import HumanWeights
-from .demos import EventLike, WindowSet
+from .demos import EventSamples, WindowSet
 from .likelihood import (
     DEFAULT_ABS_SMOOTHING_M,
     DEFAULT_STANDSTILL_GAP_M,
@@ -92,7 +92,7 @@ class FitResult:
             raise ValueError("FitResult.log_likelihood must be finite")
 
 
-def estimate_tau_h(events: Sequence[EventLike]) -> float:
+def estimate_tau_h(events: Sequence[EventSamples]) -> float:
     """The human's minimum time headway from the demonstrations (see the module docstring)."""
     gaps = np.concatenate([np.asarray(e.gap_m, dtype=float) for e in events]) if events \
         else np.zeros(0)

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from .errors import SocialAVError
+from .cmd_common import DbOption, echo_json, stderr_progress, user_errors
 from .fits import FitIRLReport, fit_irl
 from .store import DEFAULT_DB
 
@@ -50,7 +48,7 @@ def _table(report: FitIRLReport) -> Table:
 def register(app: typer.Typer) -> None:
     @app.command("fit-irl")
     def fit_irl_command(
-        db: Path = typer.Option(DEFAULT_DB, "--db", help="DuckDB database file."),  # noqa: B008
+        db: DbOption = Path(DEFAULT_DB),
         tau_h: float | None = typer.Option(
             None, "--tau-h", help="Human minimum time headway tau_H [s]; estimated if omitted."
         ),
@@ -64,22 +62,10 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help="Print one JSON document."),
     ) -> None:
         """Fit the human cost weights by max-entropy IRL and validate on held-out events."""
-        console = Console(stderr=True)
-        progress = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                            console=console, transient=True)
-        task = progress.add_task("fit-irl", total=1.0)
-
-        def report(stage: str, fraction: float) -> None:
-            progress.update(task, description=stage, completed=fraction)
-
-        try:
-            with progress:
-                result = fit_irl(db, tau_h_s=tau_h, events_where=events, driver_id=driver,
-                                 max_replay_steps=max_replay_steps, progress=report)
-        except SocialAVError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
+        with user_errors(), stderr_progress("fit-irl") as progress:
+            result = fit_irl(db, tau_h_s=tau_h, events_where=events, driver_id=driver,
+                             max_replay_steps=max_replay_steps, progress=progress)
         if as_json:
-            typer.echo(json.dumps(result.to_dict()))
+            echo_json(result.to_dict())
         else:
             Console().print(_table(result))

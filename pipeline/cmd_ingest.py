@@ -5,10 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from .errors import SocialAVError
+from .cmd_common import DbOption, stderr_progress, user_errors
 from .ingest import FORMATS, format_summary, ingest
 from .store import DEFAULT_DB
 
@@ -22,26 +20,12 @@ def register(app: typer.Typer) -> None:
         fmt: str = typer.Option(
             "auto", "--format", help=f"Input format: {'|'.join(FORMATS)}."
         ),
-        db: Path = typer.Option(DEFAULT_DB, "--db", help="DuckDB database file."),  # noqa: B008
+        db: DbOption = Path(DEFAULT_DB),
         min_event_s: float = typer.Option(
             30.0, "--min-event-s", help="Shortest car-following event kept, in seconds."
         ),
     ) -> None:
         """Ingest NGSIM I-80 files and simulator demonstrations into DuckDB (SI units)."""
-        console = Console(stderr=True)
-        progress = Progress(
-            TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-            console=console, transient=True, disable=not console.is_terminal,
-        )
-        task = progress.add_task("ingest", total=1.0)
-
-        def report(stage: str, fraction: float) -> None:
-            progress.update(task, description=stage, completed=fraction)
-
-        try:
-            with progress:
-                result = ingest(paths, db=db, fmt=fmt, min_event_s=min_event_s, progress=report)
-        except SocialAVError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
+        with user_errors(), stderr_progress("ingest") as progress:
+            result = ingest(paths, db=db, fmt=fmt, min_event_s=min_event_s, progress=progress)
         typer.echo(format_summary(result), err=True)

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import typer
 
-from .errors import SocialAVError
-from .report import DEFAULT_N_BOOT, DEFAULT_SEED, build_report
+from .cmd_common import DbOption, stderr_progress, user_errors
+from .report import DEFAULT_N_BOOT, DEFAULT_SEED, write_report
 from .store import DEFAULT_DB
 
 DEFAULT_REPORT_DIR = Path("report")
@@ -16,7 +16,7 @@ DEFAULT_REPORT_DIR = Path("report")
 def register(app: typer.Typer) -> None:
     @app.command("report")
     def report_command(
-        db: Path = typer.Option(DEFAULT_DB, "--db", help="DuckDB database file."),  # noqa: B008
+        db: DbOption = Path(DEFAULT_DB),
         out: Path = typer.Option(DEFAULT_REPORT_DIR, "--out",  # noqa: B008
                                  help="Folder for report.md, the CSV tables and the PNGs."),
         seed: int = typer.Option(DEFAULT_SEED, "--seed", help="Seed of the bootstrap."),
@@ -25,11 +25,9 @@ def register(app: typer.Typer) -> None:
         """Write the paper's tables (Markdown + CSV) and figures (PNG) from the stored runs."""
         import numpy as np
 
-        try:
-            result = build_report(db, out, rng=np.random.default_rng(seed), n_boot=n_boot)
-        except SocialAVError as exc:
-            typer.echo(f"error: {exc}", err=True)
-            raise typer.Exit(exc.exit_code) from None
+        with user_errors(), stderr_progress("report") as progress:
+            result = write_report(db, out, rng=np.random.default_rng(seed), n_boot=n_boot,
+                                  progress=progress)
         for line in result.missing:
             typer.echo(f"missing: {line}", err=True)
         typer.echo(f"report: {result.markdown}", err=True)

@@ -1,5 +1,5 @@
-"""IRL fits in the store: run a fit over stored events (``fit_irl``) and read one back
-(``load_fit``).
+"""IRL fits in the store: run a fit over stored events (``fit_irl``, the library side of
+``socialav fit-irl``) and read one back (``load_fit``, ``human_model``).
 
 Held-out split of the chosen events: the events whose ``split`` column is 'test' when any of
 the chosen events has one; otherwise every 5th event in ``event_id`` order (positions 4, 9,
@@ -16,7 +16,6 @@ import json
 import math
 import time
 import uuid
-from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -26,14 +25,14 @@ import numpy as np
 
 from socialav import __version__
 
-from ..controllers.params import HumanWeights
-from ..irl.demos import WindowSet, windows_from_events
+from ..controllers.params import DEFAULT_HUMAN_WEIGHTS, DEFAULT_TAU_H_S, HumanWeights
+from ..irl.demos import EventSamples, WindowSet, windows_from_events
 from ..irl.fit import FitOptions, FitResult, estimate_tau_h, fit_weights
 from ..irl.validate import ValidationReport, validate
 from .errors import InputError
-from .store import EventSamples, Store
+from .progress import Progress, no_progress
+from .store import Store
 
-ProgressCallback = Callable[[str, float], None]
 METHOD = "maxent-irl-laplace (Levine & Koltun 2012), L-BFGS-B on log w"
 
 
@@ -105,14 +104,14 @@ def fit_irl(
     driver_id: str | None = None,
     max_replay_steps: int | None = None,
     options: FitOptions | None = None,
-    progress: ProgressCallback | None = None,
+    progress: Progress = no_progress,
 ) -> FitIRLReport:
     """Fit the human cost on the chosen events of ``db``, validate, store one ``irl_fits`` row.
 
     Raises ``InputError`` (and stores nothing) for a missing database, no matching events,
     NaN/inf samples, or ``tau_h_s`` <= 0.
     """
-    report = progress or (lambda _stage, _fraction: None)
+    report = progress
     if tau_h_s is not None and not (math.isfinite(tau_h_s) and tau_h_s > 0):
         raise InputError(f"--tau-h must be a positive number of seconds, got {tau_h_s}")
     if max_replay_steps is not None and max_replay_steps < 1:
@@ -187,9 +186,28 @@ def fit_irl(
                         split_rule=rule, tau_estimated=estimated)
 
 
+@dataclass(frozen=True)
+class HumanModel:
+    """The human a run plans against: weights, tau_H [s] and the fit they came from (None for
+    the documented default weights, ``controllers.params``)."""
+
+    weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
+    tau_h_s: float = DEFAULT_TAU_H_S
+    fit_id: str | None = None
+
+    @property
+    def label(self) -> str:
+        return self.fit_id or "default weights"
+
+
+def human_model(db: Path | str, fit_id: str | None = None) -> HumanModel:
+    """The fit ``fit_id``, else the newest fit in ``db``, else the default human."""
+    return load_fit(db, fit_id) or HumanModel()
+
+
 def load_fit(store_or_db_path: Store | Path | str, fit_id: str | None = None
-             ) -> tuple[HumanWeights, float, str] | None:
-    """(weights, tau_h_s, fit_id) of the fit ``fit_id``, or of the newest fit when None.
+             ) -> HumanModel | None:
+    """The human model of the fit ``fit_id``, or of the newest fit when None.
 
     Returns None when ``fit_id`` is None and there is no fit (or no database file); raises
     ``InputError`` when a named fit does not exist.
@@ -205,7 +223,7 @@ def load_fit(store_or_db_path: Store | Path | str, fit_id: str | None = None
         return _load_fit(store, fit_id)
 
 
-def _load_fit(store: Store, fit_id: str | None) -> tuple[HumanWeights, float, str] | None:
+def _load_fit(store: Store, fit_id: str | None) -> HumanModel | None:
     cols = "acceleration, desired_speed, relative_speed, relative_distance, tau_h_s, fit_id"
     if fit_id is None:
         row = store.fetch_one(
@@ -217,4 +235,4 @@ def _load_fit(store: Store, fit_id: str | None) -> tuple[HumanWeights, float, st
         if row is None:
             raise InputError(f"no IRL fit with fit_id {fit_id!r}", store.path)
     weights = HumanWeights.from_array(np.array(row[:4], dtype=float))
-    return weights, float(row[4]), str(row[5])
+    return HumanModel(weights=weights, tau_h_s=float(row[4]), fit_id=str(row[5]))

@@ -27,6 +27,7 @@ from socialav import __version__
 from .adapters import ngsim_pairs, ngsim_raw, sim_demos
 from .adapters.base import AdapterOutput, first_line
 from .errors import InputError
+from .progress import Progress, no_progress
 from .store import DEFAULT_DB, TABLES, Store
 
 FORMATS = ("auto", "ngsim-raw", "ngsim-pairs", "sim-demos")
@@ -35,7 +36,6 @@ _LOADERS: dict[str, Callable[..., AdapterOutput]] = {
     "ngsim-pairs": ngsim_pairs.load,
     "sim-demos": sim_demos.load,
 }
-ProgressCallback = Callable[[str, float], None]
 
 
 @dataclass(frozen=True)
@@ -123,7 +123,7 @@ def ingest(
     db: Path | str = DEFAULT_DB,
     fmt: str = "auto",
     min_event_s: float = 30.0,
-    progress: ProgressCallback | None = None,
+    progress: Progress = no_progress,
 ) -> IngestReport:
     """Ingest files into the store at ``db`` in one transaction; see the module docstring."""
     if fmt not in FORMATS:
@@ -142,7 +142,7 @@ def ingest(
         else:
             kinds.append((fmt, f"{fmt} (forced by --format)"))
     hashes = [source_sha256(p, k) for p, (k, _) in zip(resolved, kinds, strict=True)]
-    report = progress or (lambda _stage, _fraction: None)
+    report = progress
 
     with Store(db) as store:
         outputs: list[AdapterOutput | None] = []

@@ -32,7 +32,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from ..controllers.loop import FOLLOWERS, VEHICLE_LENGTH_M, VEHICLES
-from .evaluate import RunResult
+from .runs import RunResult
 
 TIMELINE = "sim_time"
 MIN_HEADWAY_SPEED_MPS = 1.0

@@ -1,6 +1,6 @@
 """The paper's tables and figures from the stored runs (``runs``, ``run_metrics``, ``run_steps``).
 
-``build_report(db, out_dir)`` writes into ``out_dir``:
+``write_report(db, out_dir)`` writes into ``out_dir``:
 
 - ``table2.csv``: Table II, the commute scenario: AV-PV and HV0-AV mean gap and mean time
   headway, egoistic (phi = 0) vs prosocial (phi = pi/4), and the % difference
@@ -31,6 +31,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .progress import Progress, no_progress
 from .store import Store
 
 EGOISTIC = 0.0
@@ -279,9 +280,11 @@ def _md(df: pd.DataFrame, digits: int = 3) -> str:
     return "\n".join(lines)
 
 
-def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generator | None = None,
-                 n_boot: int = DEFAULT_N_BOOT) -> ReportOutputs:
-    """Write the tables (Markdown + CSV) and figures of the stored runs into ``out_dir``."""
+def write_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generator | None = None,
+                 n_boot: int = DEFAULT_N_BOOT, progress: Progress = no_progress
+                 ) -> ReportOutputs:
+    """Write the tables (Markdown + CSV) and figures of the stored runs into ``out_dir``
+    (the library side of ``socialav report``)."""
     db = Path(db)
     if not db.exists():
         raise InputError("database does not exist (run `socialav evaluate` first)", db)
@@ -292,6 +295,7 @@ def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
     missing: list[str] = []
     md = ["# socialav report", "", f"Database: `{db}`. The newest run of each (scenario, phi) "
           "is used; % difference = 100 (prosocial - egoistic) / egoistic.", ""]
+    progress("reading runs", 0.0)
     with Store(db, read_only=True) as store:
         runs = latest_runs(store)
         md += [f"Runs used: {len(runs)}.", ""]
@@ -306,6 +310,7 @@ def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
             t2.to_csv(files[-1], index=False)
             md += [_md(t2), ""]
 
+        progress("Fig. 3-4", 0.3)
         md += ["## Fig. 3-4: commute speed and gap profiles", ""]
         figs, why = figures_3_4(store, runs, out)
         if figs:
@@ -326,6 +331,7 @@ def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
         files.append(figure5(f5, out))
         md += [_md(f5), "", f"![fig5]({files[-1].name})", ""]
 
+    progress("Table III", 0.7)
     md += ["## Table III: NGSIM leaders, prosocial vs egoistic", ""]
     ev = table3_events(runs)
     t3 = table3(ev, rng, n_boot)
@@ -346,5 +352,6 @@ def build_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
     markdown = out / "report.md"
     markdown.write_text("\n".join(md))
     files.append(markdown)
+    progress("report written", 1.0)
     return ReportOutputs(out_dir=out, files=tuple(files), missing=tuple(missing),
                          markdown=markdown)

@@ -1,4 +1,4 @@
-"""PV speed profiles: the built-in daily commute and profiles read from CSV files.
+"""Scenarios: named PV speed profiles (the built-in daily commute, a CSV, NGSIM leaders).
 
 The commute (about 10 minutes at dt = 0.1 s) is deterministic and synthetic, built from
 segments of target speeds joined by jerk-limited transitions:
@@ -15,12 +15,15 @@ the jerk stays bounded (checked by ``check_drivable``).
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from .errors import InputError
+from .store import Store
 
 DT_S = 0.1
 MAX_ACCEL_MPS2 = 2.5
@@ -123,3 +126,68 @@ def read_profile_csv(path: Path, dt_s: float = DT_S) -> np.ndarray:
         raise InputError("column t_s must be strictly increasing", path)
     grid = np.arange(t[0], t[-1] + 1e-9, dt_s)
     return np.interp(grid, t, v)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named PV speed profile (m/s at dt = 0.1 s) and its speed limit v_L (Table I: max v_PV)."""
+
+    name: str
+    pv_speed_mps: np.ndarray
+    speed_limit_mps: float
+
+    def __post_init__(self) -> None:
+        if self.pv_speed_mps.ndim != 1 or self.pv_speed_mps.shape[0] < 2:
+            raise ValueError(f"scenario {self.name}: the PV profile needs at least 2 samples")
+        if not self.speed_limit_mps > 0:
+            raise ValueError(f"scenario {self.name}: the speed limit must be positive")
+
+    def truncated(self, max_steps: int | None) -> Scenario:
+        """The first ``max_steps`` steps of the profile (a smoke run, not a result)."""
+        if max_steps is None:
+            return self
+        return Scenario(self.name, self.pv_speed_mps[:max_steps + 1], self.speed_limit_mps)
+
+
+def scenario_from_profile(name: str, pv: np.ndarray, limit: float | None = None) -> Scenario:
+    """A scenario from speeds (negative ones clipped); v_L = max(limit, max v_PV, 1 m/s)."""
+    pv = np.maximum(np.asarray(pv, dtype=float), 0.0)
+    v_l = float(limit) if limit is not None and math.isfinite(limit) else float(pv.max())
+    return Scenario(name=name, pv_speed_mps=pv, speed_limit_mps=max(v_l, float(pv.max()), 1.0))
+
+
+def resolve_scenarios(spec: str, db: Path | None = None, pv_csv: Path | None = None
+                      ) -> list[Scenario]:
+    """``commute``, ``ngsim`` (the leader of every NGSIM event in the database), ``ngsim:ID``,
+    a comma-separated list of these (``commute,ngsim`` is the full sweep), or ``pv_csv`` (a
+    ``t_s, speed_mps`` file, which replaces the scenario)."""
+    spec = spec.strip()
+    if "," in spec and pv_csv is None:
+        return [s for part in spec.split(",") for s in resolve_scenarios(part, db, None)]
+    if pv_csv is not None:
+        return [scenario_from_profile(f"csv:{Path(pv_csv).name}", read_profile_csv(Path(pv_csv)))]
+    if spec == "commute":
+        return [scenario_from_profile("commute", commute_profile())]
+    if spec == "ngsim" or spec.startswith("ngsim:"):
+        if db is None or not Path(db).exists():
+            raise InputError("scenario ngsim needs an existing database with NGSIM events "
+                             "(run `socialav ingest` first)", db)
+        with Store(db, read_only=True) as store:
+            where = "source_id IN (SELECT source_id FROM sources WHERE kind LIKE 'ngsim%')"
+            events = store.list_events(where)
+            if spec.startswith("ngsim:"):
+                try:
+                    wanted = int(spec.split(":", 1)[1])
+                except ValueError as exc:
+                    raise InputError(f"--scenario {spec!r}: the event id must be an integer",
+                                     db) from exc
+                events = events[events["event_id"] == wanted]
+                if events.empty:
+                    raise InputError(f"no NGSIM event with event_id {wanted}", db)
+            if events.empty:
+                raise InputError("the database holds no NGSIM events", db)
+            samples = store.load_events([int(e) for e in events["event_id"]])
+        return [scenario_from_profile(f"ngsim:{s.event_id}", s.lead_speed_mps,
+                                      float(np.nanmax(s.speed_limit_mps))) for s in samples]
+    raise InputError(f"unknown scenario {spec!r}: use commute, ngsim, ngsim:EVENT_ID, or "
+                     "--pv-csv FILE")

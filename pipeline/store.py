@@ -10,15 +10,14 @@ from __future__ import annotations
 import json
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import duckdb
-import numpy as np
 import pandas as pd
 
+from ..irl.demos import EventSamples
 from .errors import InputError
 
 SCHEMA_VERSION = 1
@@ -143,28 +142,6 @@ TABLES: dict[str, str] = {
         br_error DOUBLE
     """,
 }
-
-
-@dataclass(frozen=True)
-class EventSamples:
-    """One car-following event as arrays sampled at dt (SI): the input of the IRL."""
-
-    event_id: int
-    t_s: np.ndarray
-    gap_m: np.ndarray
-    speed_mps: np.ndarray
-    accel_mps2: np.ndarray
-    lead_speed_mps: np.ndarray
-    speed_limit_mps: np.ndarray
-
-    def __post_init__(self) -> None:
-        n = len(self.t_s)
-        for name in ("gap_m", "speed_mps", "accel_mps2", "lead_speed_mps", "speed_limit_mps"):
-            if len(getattr(self, name)) != n:
-                raise ValueError(f"EventSamples.{name} must have {n} samples like t_s")
-
-    def __len__(self) -> int:
-        return len(self.t_s)
 
 
 class Store:

@@ -1,4 +1,4 @@
-"""Shared fixtures of the IRL tests: the shared real data folder (skip when absent)."""
+"""Shared fixtures of all test tiers: the shared real data folder (skip when absent)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
+PROJECT_ROOT = Path(__file__).resolve().parents[1]
 SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
 I80_PAIRS = SHARED_DATA / "ngsim" / "i80-pairs"
 

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from socialav.controllers.params import HumanWeights
+from socialav.irl.demos import EventSamples
 from socialav.irl.fit import FitOptions, estimate_tau_h, fit_weights
 from socialav.irl.synthetic import sample_demonstrations
-from socialav.pipeline.store import EventSamples
 
 TRUE = HumanWeights(acceleration=10.0, desired_speed=0.5, relative_speed=5.0,
                     relative_distance=3.0)

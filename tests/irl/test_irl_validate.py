@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from socialav.controllers.params import DEFAULT_HUMAN_WEIGHTS, IDMParams
+from socialav.irl.demos import EventSamples
 from socialav.irl.validate import calibrate_idm, error_figures, replay_human, simulate_idm
-from socialav.pipeline.store import EventSamples
 
 
 def _samples(event_id: int, gap_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray,

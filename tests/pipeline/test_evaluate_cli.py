@@ -79,3 +79,40 @@ def test_commute_profile_is_drivable() -> None:
     assert pv.max() == pytest.approx(30.0)
     assert np.mean(pv > 26.0) > 0.3   # highway cruising near 29 m/s
     assert np.sum((pv[1:] == 0) & (pv[:-1] > 0)) >= 4   # urban stops
+
+
+def test_run_sweep_is_what_evaluate_runs(tmp_path: Path) -> None:
+    """The library call a notebook uses gives the CLI's runs, stores them, and reports progress."""
+    from socialav.pipeline.errors import InputError
+    from socialav.pipeline.evaluate import run_sweep
+    from socialav.pipeline.store import Store
+
+    csv = _profile(tmp_path / "pv.csv", seconds=8.0)
+    db = tmp_path / "lib.duckdb"
+    seen: list[tuple[str, float]] = []
+    sweep = run_sweep(db, pv_csv=csv, svo="0,pi/4", record=False, workers=1,
+                      progress=lambda stage, f: seen.append((stage, f)))
+    assert [r.config.svo for r in sweep.runs] == pytest.approx([0.0, math.pi / 4])
+    assert sweep.human.fit_id is None and sweep.stored
+    assert seen[-1] == ("run 2/2", 1.0)
+    with Store(db, read_only=True) as st:
+        stored = st.query("SELECT run_id FROM runs")
+    assert sorted(stored["run_id"]) == sorted(r.run_id for r in sweep.runs)
+
+    res = CliRunner().invoke(app, ["evaluate", "--svo", "0,pi/4", "--json", "--db",
+                                   str(tmp_path / "cli.duckdb"), "--pv-csv", str(csv),
+                                   "--no-record", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    cli = json.loads(res.stdout)["runs"]
+    lib = [r.to_dict() for r in sweep.runs]
+    for a, b in zip(cli, lib, strict=True):
+        assert a["vehicles"] == b["vehicles"] and a["min_gap_m"] == b["min_gap_m"]
+
+    short = run_sweep(db, pv_csv=csv, svo=[0.0], record=False, max_steps=10, store=False)
+    assert short.runs[0].trace.n_steps == 10
+    with pytest.raises(InputError, match="--max-steps"):
+        run_sweep(db, pv_csv=csv, svo=[0.0], record=False, max_steps=1)
+    with pytest.raises(InputError, match="no IRL fit"):
+        run_sweep(db, pv_csv=csv, svo=[0.0], record=False, fit_id="irl-missing")
+    with Store(db, read_only=True) as st:
+        assert len(st.query("SELECT run_id FROM runs")) == 2   # failed calls stored nothing

@@ -88,9 +88,9 @@ def test_fit_irl_on_sim_demos_stores_a_fit(sim_db: Path) -> None:
     assert math.isfinite(doc["log_likelihood"]) and doc["n_windows"] == 5 * 13
     loaded = load_fit(sim_db, None)
     assert loaded is not None
-    weights, tau, fit_id = loaded
-    assert fit_id == doc["fit_id"] and tau == 1.0
-    assert weights.as_dict() == pytest.approx(doc["weights"])
+    fit_id = loaded.fit_id
+    assert fit_id == doc["fit_id"] and loaded.tau_h_s == 1.0
+    assert loaded.weights.as_dict() == pytest.approx(doc["weights"])
     with Store(sim_db, read_only=True) as store:
         row = store.fetch_one("SELECT code_version, validation, data FROM irl_fits")
     assert row is not None and row[0] and json.loads(row[1])["n_events"] == 1
@@ -101,9 +101,9 @@ def test_fit_irl_on_sim_demos_stores_a_fit(sim_db: Path) -> None:
     assert code == 0, err
     assert json.loads(out)["n_train_events"] == 2
     newest = load_fit(sim_db, None)
-    assert newest is not None and newest[2] == json.loads(out)["fit_id"] != fit_id
+    assert newest is not None and newest.fit_id == json.loads(out)["fit_id"] != fit_id
     named = load_fit(sim_db, fit_id)
-    assert named is not None and named[2] == fit_id
+    assert named is not None and named.fit_id == fit_id
     with pytest.raises(InputError, match="no IRL fit"):
         load_fit(sim_db, "irl-nope")
 

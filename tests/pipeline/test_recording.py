@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,9 +15,9 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 from socialav.controllers.loop import FOLLOWERS
-from socialav.pipeline.evaluate import RunConfig, RunResult, Scenario, run_scenario
 from socialav.pipeline.recording import record_run, recording_filename
-from socialav.pipeline.scenarios import commute_profile
+from socialav.pipeline.runs import RunConfig, RunResult, run_scenario
+from socialav.pipeline.scenarios import Scenario, commute_profile
 
 
 @pytest.fixture(scope="module")
@@ -121,11 +122,11 @@ def test_recording_cost_is_small(result: RunResult, tmp_path: Path) -> None:
 
 def test_non_finite_values_and_no_plans(result: RunResult, tmp_path: Path) -> None:
     tr = result.trace
-    br = np.full_like(tr.br_error, np.nan)
+    br = np.full_like(tr.br_error_by, np.nan)
     gap = tr.gap_m.copy()
     gap[5, 1] = np.inf
-    bad_trace = type(tr)(**{**tr.__dict__, "br_error": br, "gap_m": gap, "plans": []})
-    bad = RunResult(**{**result.__dict__, "trace": bad_trace, "run_id": "nonfinite01"})
+    bad_trace = replace(tr, br_error_by=br, gap_m=gap, plans=[])
+    bad = replace(result, trace=bad_trace, run_id="nonfinite01")
     path = Path(record_run(bad, tmp_path))
     data = _read(path)
     assert "/solver/br_error" not in data

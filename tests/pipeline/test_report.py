@@ -11,9 +11,9 @@ import pandas as pd
 import pytest
 import typer
 from socialav.pipeline import cmd_report
-from socialav.pipeline.evaluate import RunConfig, RunResult, Scenario, run_matrix, store_runs
-from socialav.pipeline.report import build_report, latest_runs, paired_stats
-from socialav.pipeline.scenarios import commute_profile
+from socialav.pipeline.report import latest_runs, paired_stats, write_report
+from socialav.pipeline.runs import RunConfig, RunResult, run_matrix, store_runs
+from socialav.pipeline.scenarios import Scenario, commute_profile
 from socialav.pipeline.store import Store
 from typer.testing import CliRunner
 
@@ -42,7 +42,7 @@ def db(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[RunResult]]
 
 def test_report_tables_and_figures(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
     path, results = db
-    out = build_report(path, tmp_path / "rep", rng=np.random.default_rng(1), n_boot=500)
+    out = write_report(path, tmp_path / "rep", rng=np.random.default_rng(1), n_boot=500)
     assert out.missing == ()
     names = {p.name for p in out.files}
     assert {"table2.csv", "fig3_speed.png", "fig4_gap.png", "fig5.csv", "fig5_traffic.png",
@@ -88,15 +88,15 @@ def test_report_tables_and_figures(db: tuple[Path, list[RunResult]], tmp_path: P
 
 def test_report_is_reproducible(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
     path, _ = db
-    a = build_report(path, tmp_path / "a", rng=np.random.default_rng(7), n_boot=300)
-    b = build_report(path, tmp_path / "b", rng=np.random.default_rng(7), n_boot=300)
+    a = write_report(path, tmp_path / "a", rng=np.random.default_rng(7), n_boot=300)
+    b = write_report(path, tmp_path / "b", rng=np.random.default_rng(7), n_boot=300)
     assert (a.out_dir / "table3.csv").read_text() == (b.out_dir / "table3.csv").read_text()
 
 
 def test_missing_data_is_reported_not_raised(tmp_path: Path) -> None:
     path = tmp_path / "empty.duckdb"
     Store(path).close()
-    out = build_report(path, tmp_path / "rep")
+    out = write_report(path, tmp_path / "rep")
     assert len(out.missing) == 4
     md = out.markdown.read_text()
     assert md.count("No data") == 4

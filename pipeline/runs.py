@@ -1,0 +1,188 @@
+"""Closed-loop runs: one (scenario, config) run, a batch of them in worker processes, storage.
+
+``run_scenario`` runs the mixed-traffic loop (``controllers.loop``) once; ``run_matrix`` runs
+every (scenario, config) pair, in worker processes when asked; ``store_runs`` writes them to
+``runs``, ``run_metrics`` and ``run_steps`` in one transaction. A sweep over the CLI's options
+is ``pipeline.evaluate.run_sweep``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from threadpoolctl import threadpool_limits
+
+from socialav import __version__
+
+from ..controllers.human import HumanPlanner
+from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, Trace, simulate
+from ..controllers.metrics import RunMetrics, compute_metrics
+from ..controllers.params import DEFAULT_HUMAN_WEIGHTS, DEFAULT_TAU_H_S, HumanWeights, IDMParams
+from ..controllers.stackelberg import StackelbergController
+from .scenarios import Scenario
+from .store import Store
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What a run needs besides its scenario: the angle, the human model and its provenance."""
+
+    svo: float
+    weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
+    tau_h_s: float = DEFAULT_TAU_H_S
+    fit_id: str | None = None
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_id: str
+    scenario: str
+    config: RunConfig
+    speed_limit_mps: float
+    trace: Trace
+    metrics: RunMetrics
+    rrd_path: str | None = None
+    wall_s: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def solver_stats(self) -> dict[str, Any]:
+        ms = self.trace.av_step_s * 1e3
+        br = self.trace.br_error
+        finite = br[np.isfinite(br)]
+        counts = np.bincount(self.trace.fallback, minlength=len(FALLBACK_CODES))
+        return {
+            "median_step_ms": float(np.median(ms)),
+            "p99_step_ms": float(np.percentile(ms, 99)),
+            "max_step_ms": float(ms.max()),
+            "mean_iterations": float(self.trace.iterations.mean()),
+            "fallbacks": int(np.count_nonzero(self.trace.fallback)),
+            "fallbacks_by_kind": {FALLBACK_CODES[i] or "none": int(c)
+                                  for i, c in enumerate(counts) if c and i},
+            "max_br_error": float(finite.max()) if finite.size else None,
+            "share_br_error_le_1e-5": float(np.mean(finite <= 1e-5)) if finite.size else None,
+            "human_failures": int(np.count_nonzero(~self.trace.human_status_ok)),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        m = self.metrics
+        return {
+            "run_id": self.run_id,
+            "scenario": self.scenario,
+            "svo": self.config.svo,
+            "fit_id": self.config.fit_id,
+            "speed_limit_mps": self.speed_limit_mps,
+            "steps": self.trace.n_steps,
+            "vehicles": {
+                name: {"mean_gap_m": v.mean_gap_m, "mean_time_headway_s": v.mean_time_headway_s,
+                       "n_headway_excluded": v.n_headway_excluded}
+                for name, v in m.vehicles.items()},
+            "traffic": {"mean_gap_m": m.traffic_mean_gap_m,
+                        "mean_time_headway_s": m.traffic_mean_time_headway_s},
+            "min_gap_m": {name: v.min_gap_m for name, v in m.vehicles.items()},
+            "solver": self.solver_stats(),
+            "rrd": self.rrd_path,
+            "wall_s": self.wall_s,
+        }
+
+
+def run_scenario(scenario: Scenario, config: RunConfig, *, keep_plans: bool = False,
+                 progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """One closed-loop run: the Stackelberg AV at angle phi, HV0 best-responding, IDM behind."""
+    v_l = scenario.speed_limit_mps
+    ctrl = StackelbergController(weights=config.weights, svo=config.svo, tau_h=config.tau_h_s,
+                                 speed_limit=v_l)
+    human = HumanPlanner(ctrl.human_params, ctrl.model)
+    t0 = time.perf_counter()
+    with threadpool_limits(1):
+        trace = simulate(scenario.pv_speed_mps, ctrl, human, IDMParams(desired_speed_mps=v_l),
+                         keep_plans=keep_plans, progress=progress)
+    return RunResult(run_id=uuid.uuid4().hex[:12], scenario=scenario.name, config=config,
+                     speed_limit_mps=v_l, trace=trace, metrics=compute_metrics(trace),
+                     wall_s=time.perf_counter() - t0)
+
+
+RecordHook = Callable[[RunResult, Path], str]
+
+
+def _run_task(args: tuple[Scenario, RunConfig, Path | None, RecordHook | None]) -> RunResult:
+    scenario, config, record_dir, record = args
+    result = run_scenario(scenario, config, keep_plans=record is not None)
+    if record is not None and record_dir is not None:
+        path = record(result, record_dir)
+        result = replace(result, rrd_path=path, trace=replace(result.trace, plans=[]))
+    return result
+
+
+def run_matrix(scenarios: Sequence[Scenario], configs: Sequence[RunConfig], *, workers: int = 1,
+               record_dir: Path | None = None, record: RecordHook | None = None,
+               progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+    """All (scenario, config) runs, in ``workers`` processes when > 1, in a stable order;
+    ``progress(done, total)`` after each finished run."""
+    tasks = [(s, c, record_dir, record) for s in scenarios for c in configs]
+    results: list[RunResult | None] = [None] * len(tasks)
+    if workers <= 1 or len(tasks) == 1:
+        for i, task in enumerate(tasks):
+            results[i] = _run_task(task)
+            if progress is not None:
+                progress(i + 1, len(tasks))
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
+            for done, fut in enumerate(as_completed(futures), start=1):
+                results[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(done, len(tasks))
+    return [r for r in results if r is not None]
+
+
+def store_runs(store: Store, results: Sequence[RunResult]) -> None:
+    """Write runs, run_metrics and run_steps (one row per step and vehicle) in one transaction."""
+    with store.transaction():
+        for r in results:
+            cfg = {"svo": r.config.svo, "weights": r.config.weights.as_dict(),
+                   "tau_h_s": r.config.tau_h_s, "speed_limit_mps": r.speed_limit_mps,
+                   "code_version": __version__, "solver": r.solver_stats()}
+            store.insert_frame("runs", pd.DataFrame([{
+                "run_id": r.run_id, "scenario": r.scenario, "svo": r.config.svo,
+                "fit_id": r.config.fit_id, "config": json.dumps(cfg), "rrd_path": r.rrd_path}]))
+            store.insert_frame("run_metrics", pd.DataFrame([
+                {"run_id": r.run_id, "vehicle": name, "mean_gap_m": v.mean_gap_m,
+                 "mean_time_headway_s": v.mean_time_headway_s, "min_gap_m": v.min_gap_m,
+                 "n_headway_excluded": v.n_headway_excluded}
+                for name, v in r.metrics.vehicles.items()]))
+            store.insert_frame("run_steps", steps_frame(r))
+
+
+def steps_frame(r: RunResult) -> pd.DataFrame:
+    """The per-step trace in long form: PV and the five followers, solver columns on the AV."""
+    tr = r.trace
+    t = tr.n_steps + 1
+    ks = np.arange(t)
+    frames = []
+    pv_acc = np.r_[np.diff(tr.pv_speed_mps) / 0.1, 0.0]
+    frames.append(pd.DataFrame({"k": ks, "t_s": tr.t_s, "vehicle": "PV", "gap_m": np.nan,
+                                "speed_mps": tr.pv_speed_mps, "accel_mps2": pv_acc,
+                                "input_mps2": np.nan}))
+    pad = np.full(1, np.nan)
+    for i, name in enumerate(FOLLOWERS):
+        f = pd.DataFrame({"k": ks, "t_s": tr.t_s, "vehicle": name, "gap_m": tr.gap_m[:, i],
+                          "speed_mps": tr.speed_mps[:, i], "accel_mps2": tr.accel_mps2[:, i],
+                          "input_mps2": np.r_[tr.input_mps2[:, i], pad]})
+        if name == "AV":
+            f["step_ms"] = np.r_[tr.av_step_s * 1e3, pad]
+            f["iterations"] = np.r_[tr.iterations, -1]
+            f["fallback"] = [FALLBACK_CODES[j] for j in tr.fallback] + [""]
+            f["br_error"] = np.r_[tr.br_error, pad]
+        frames.append(f)
+    out = pd.concat(frames, ignore_index=True)
+    out.insert(0, "run_id", r.run_id)
+    return out
