@@ -104,6 +104,8 @@ DEFAULT_HUMAN_WEIGHTS = HumanWeights(
     acceleration=1.0, desired_speed=0.05, relative_speed=0.5, relative_distance=0.3
 )
 DEFAULT_TAU_H_S = 1.0
+# The human's standstill gap d_s [m] when no fit gives one (Table I's d_s; DESIGN.md, IRL).
+DEFAULT_STANDSTILL_GAP_M = 5.0
 
 
 @dataclass(frozen=True)
@@ -113,7 +115,7 @@ class HumanParams:
 
     weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
     tau_h_s: float = DEFAULT_TAU_H_S
-    standstill_gap_m: float = 5.0
+    standstill_gap_m: float = DEFAULT_STANDSTILL_GAP_M
     speed_limit_mps: float = 30.0
     v_min_mps: float = 0.0
 

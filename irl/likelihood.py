@@ -33,10 +33,10 @@ from ..controllers.features import (
     residual_offsets,
 )
 from ..controllers.model import LongitudinalModel
+from ..controllers.params import DEFAULT_STANDSTILL_GAP_M
 from .demos import WindowSet
 
 DEFAULT_ABS_SMOOTHING_M = 0.5
-DEFAULT_STANDSTILL_GAP_M = 5.0
 _SQ = np.flatnonzero(SQUARED)
 
 

@@ -8,13 +8,20 @@ is the JSON document of DESIGN.md's CLI contract.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
+import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
+
+import pandas as pd
+
+from socialav import __version__
 
 from .errors import InputError
 from .fits import HumanModel, human_model
@@ -53,6 +60,7 @@ def parse_svo_list(text: str) -> list[float]:
 class SweepResult:
     """The runs of one sweep, in (scenario, angle) order, and what they were run with."""
 
+    sweep_id: str
     runs: tuple[RunResult, ...]
     human: HumanModel
     workers: int
@@ -61,9 +69,10 @@ class SweepResult:
 
     def to_dict(self) -> dict[str, Any]:
         """DESIGN.md's ``evaluate --json`` document (NaN where a figure does not exist)."""
-        return {"runs": [r.to_dict() for r in self.runs],
+        return {"sweep_id": self.sweep_id, "runs": [r.to_dict() for r in self.runs],
                 "human": {"weights": self.human.weights.as_dict(),
-                          "tau_h_s": self.human.tau_h_s, "fit_id": self.human.fit_id}}
+                          "tau_h_s": self.human.tau_h_s, "ds_m": self.human.ds_m,
+                          "fit_id": self.human.fit_id}}
 
 
 def default_record_dir(db: Path | str) -> Path:
@@ -97,7 +106,7 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
     chosen = [s.truncated(max_steps) for s in chosen]
     model = human if human is not None else human_model(db, fit_id)
     configs = [RunConfig(svo=a, weights=model.weights, tau_h_s=model.tau_h_s,
-                         fit_id=model.fit_id) for a in angles]
+                         fit_id=model.fit_id, ds_m=model.ds_m) for a in angles]
     hook: RecordHook | None = None
     out_dir = None
     if record:
@@ -116,8 +125,19 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
 
     results = run_matrix(chosen, configs, workers=n_workers, record_dir=out_dir, record=hook,
                          progress=finished)
+    sweep_id = f"sweep-{datetime.now(UTC):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
+    results = [replace(r, sweep_id=sweep_id) for r in results]
+    options = {"scenarios": [s.name for s in chosen], "svo": angles, "workers": n_workers,
+               "record": record, "max_steps": max_steps,
+               "human": {"weights": model.weights.as_dict(), "tau_h_s": model.tau_h_s,
+                         "ds_m": model.ds_m}}
     if store:
-        with Store(db) as st:
+        with Store(db) as st, st.transaction():
+            st.insert_frame("sweeps", pd.DataFrame([{
+                "sweep_id": sweep_id, "options": json.dumps(options),
+                "av_model": configs[0].av_model, "hv0_model": "same", "fit_id": model.fit_id,
+                "max_steps": max_steps, "engine": "local", "n_runs": len(results),
+                "code_version": __version__}]))
             store_runs(st, results)
-    return SweepResult(runs=tuple(results), human=model, workers=n_workers, record_dir=out_dir,
-                       stored=store)
+    return SweepResult(sweep_id=sweep_id, runs=tuple(results), human=model, workers=n_workers,
+                       record_dir=out_dir, stored=store)

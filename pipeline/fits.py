@@ -25,7 +25,12 @@ import numpy as np
 
 from socialav import __version__
 
-from ..controllers.params import DEFAULT_HUMAN_WEIGHTS, DEFAULT_TAU_H_S, HumanWeights
+from ..controllers.params import (
+    DEFAULT_HUMAN_WEIGHTS,
+    DEFAULT_STANDSTILL_GAP_M,
+    DEFAULT_TAU_H_S,
+    HumanWeights,
+)
 from ..irl.demos import EventSamples, WindowSet, windows_from_events
 from ..irl.fit import FitOptions, FitResult, estimate_tau_h, fit_weights
 from ..irl.validate import ValidationReport, validate
@@ -171,11 +176,12 @@ def fit_irl(
         with store.transaction():
             store.con.execute(
                 "INSERT INTO irl_fits (fit_id, acceleration, desired_speed, relative_speed, "
-                "relative_distance, tau_h_s, speed_limit_mps, horizon, data, log_likelihood, "
-                "method, options, validation, code_version) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                "relative_distance, tau_h_s, ds_m, speed_limit_mps, horizon, data, "
+                "log_likelihood, method, options, validation, code_version) "
+                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [fit_id, w.acceleration, w.desired_speed, w.relative_speed, w.relative_distance,
-                 fit.tau_h_s, float(np.median(limits)), windows.horizon, json.dumps(data),
+                 fit.tau_h_s, DEFAULT_STANDSTILL_GAP_M, float(np.median(limits)),
+                 windows.horizon, json.dumps(data),
                  fit.log_likelihood, METHOD, json.dumps(opts),
                  None if validation is None else json.dumps(validation.as_dict()),
                  __version__],
@@ -188,12 +194,13 @@ def fit_irl(
 
 @dataclass(frozen=True)
 class HumanModel:
-    """The human a run plans against: weights, tau_H [s] and the fit they came from (None for
-    the documented default weights, ``controllers.params``)."""
+    """The human a run plans against: weights, tau_H [s], d_s [m] and the fit they came from
+    (None for the documented default human, ``controllers.params``)."""
 
     weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
     tau_h_s: float = DEFAULT_TAU_H_S
     fit_id: str | None = None
+    ds_m: float = DEFAULT_STANDSTILL_GAP_M
 
     @property
     def label(self) -> str:
@@ -224,7 +231,8 @@ def load_fit(store_or_db_path: Store | Path | str, fit_id: str | None = None
 
 
 def _load_fit(store: Store, fit_id: str | None) -> HumanModel | None:
-    cols = "acceleration, desired_speed, relative_speed, relative_distance, tau_h_s, fit_id"
+    cols = ("acceleration, desired_speed, relative_speed, relative_distance, tau_h_s, fit_id, "
+            "ds_m")
     if fit_id is None:
         row = store.fetch_one(
             f"SELECT {cols} FROM irl_fits ORDER BY created_at DESC, fit_id DESC LIMIT 1")
@@ -235,4 +243,5 @@ def _load_fit(store: Store, fit_id: str | None) -> HumanModel | None:
         if row is None:
             raise InputError(f"no IRL fit with fit_id {fit_id!r}", store.path)
     weights = HumanWeights.from_array(np.array(row[:4], dtype=float))
-    return HumanModel(weights=weights, tau_h_s=float(row[4]), fit_id=str(row[5]))
+    return HumanModel(weights=weights, tau_h_s=float(row[4]), fit_id=str(row[5]),
+                      ds_m=float(row[6]))

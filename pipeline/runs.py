@@ -26,7 +26,13 @@ from socialav import __version__
 from ..controllers.human import HumanPlanner
 from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, Trace, simulate
 from ..controllers.metrics import RunMetrics, compute_metrics
-from ..controllers.params import DEFAULT_HUMAN_WEIGHTS, DEFAULT_TAU_H_S, HumanWeights, IDMParams
+from ..controllers.params import (
+    DEFAULT_HUMAN_WEIGHTS,
+    DEFAULT_STANDSTILL_GAP_M,
+    DEFAULT_TAU_H_S,
+    HumanWeights,
+    IDMParams,
+)
 from ..controllers.stackelberg import StackelbergController
 from .scenarios import Scenario
 from .store import Store
@@ -40,6 +46,12 @@ class RunConfig:
     weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
     tau_h_s: float = DEFAULT_TAU_H_S
     fit_id: str | None = None
+    ds_m: float = DEFAULT_STANDSTILL_GAP_M
+
+    @property
+    def av_model(self) -> str:
+        """The AV's belief about the human as a SPEC (DESIGN.md): ``fit:ID`` or ``default``."""
+        return f"fit:{self.fit_id}" if self.fit_id else "default"
 
 
 @dataclass(frozen=True)
@@ -53,6 +65,8 @@ class RunResult:
     rrd_path: str | None = None
     wall_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
+    sweep_id: str | None = None
+    hv0_model: str = "same"
 
     def solver_stats(self) -> dict[str, Any]:
         ms = self.trace.av_step_s * 1e3
@@ -76,6 +90,10 @@ class RunResult:
         m = self.metrics
         return {
             "run_id": self.run_id,
+            "sweep_id": self.sweep_id,
+            "av_model": self.config.av_model,
+            "hv0_model": self.hv0_model,
+            "adaptation": None,
             "scenario": self.scenario,
             "svo": self.config.svo,
             "fit_id": self.config.fit_id,
@@ -99,7 +117,7 @@ def run_scenario(scenario: Scenario, config: RunConfig, *, keep_plans: bool = Fa
     """One closed-loop run: the Stackelberg AV at angle phi, HV0 best-responding, IDM behind."""
     v_l = scenario.speed_limit_mps
     ctrl = StackelbergController(weights=config.weights, svo=config.svo, tau_h=config.tau_h_s,
-                                 speed_limit=v_l)
+                                 speed_limit=v_l, standstill_gap_m=config.ds_m)
     human = HumanPlanner(ctrl.human_params, ctrl.model)
     t0 = time.perf_counter()
     with threadpool_limits(1):
@@ -149,11 +167,14 @@ def store_runs(store: Store, results: Sequence[RunResult]) -> None:
     with store.transaction():
         for r in results:
             cfg = {"svo": r.config.svo, "weights": r.config.weights.as_dict(),
-                   "tau_h_s": r.config.tau_h_s, "speed_limit_mps": r.speed_limit_mps,
+                   "tau_h_s": r.config.tau_h_s, "ds_m": r.config.ds_m,
+                   "speed_limit_mps": r.speed_limit_mps,
                    "code_version": __version__, "solver": r.solver_stats()}
             store.insert_frame("runs", pd.DataFrame([{
                 "run_id": r.run_id, "scenario": r.scenario, "svo": r.config.svo,
-                "fit_id": r.config.fit_id, "config": json.dumps(cfg), "rrd_path": r.rrd_path}]))
+                "fit_id": r.config.fit_id, "config": json.dumps(cfg), "rrd_path": r.rrd_path,
+                "sweep_id": r.sweep_id, "av_model": r.config.av_model,
+                "hv0_model": r.hv0_model}]))
             store.insert_frame("run_metrics", pd.DataFrame([
                 {"run_id": r.run_id, "vehicle": name, "mean_gap_m": v.mean_gap_m,
                  "mean_time_headway_s": v.mean_time_headway_s, "min_gap_m": v.min_gap_m,

@@ -20,7 +20,7 @@ import pandas as pd
 from ..irl.demos import EventSamples
 from .errors import InputError
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 DEFAULT_DB = Path("socialav.duckdb")
 
 # Table name -> column definitions. The pinned columns of DESIGN.md come first in each table.
@@ -99,6 +99,7 @@ TABLES: dict[str, str] = {
         relative_speed DOUBLE NOT NULL,
         relative_distance DOUBLE NOT NULL,
         tau_h_s DOUBLE NOT NULL,
+        ds_m DOUBLE NOT NULL,
         speed_limit_mps DOUBLE,
         horizon INTEGER NOT NULL,
         data VARCHAR,
@@ -109,6 +110,18 @@ TABLES: dict[str, str] = {
         code_version VARCHAR,
         created_at TIMESTAMPTZ NOT NULL DEFAULT current_timestamp
     """,
+    "sweeps": """
+        sweep_id VARCHAR PRIMARY KEY,
+        created_at TIMESTAMPTZ NOT NULL DEFAULT current_timestamp,
+        options JSON,
+        av_model VARCHAR,
+        hv0_model VARCHAR,
+        fit_id VARCHAR,
+        max_steps INTEGER,
+        engine VARCHAR,
+        n_runs INTEGER,
+        code_version VARCHAR
+    """,
     "runs": """
         run_id VARCHAR PRIMARY KEY,
         scenario VARCHAR NOT NULL,
@@ -116,7 +129,21 @@ TABLES: dict[str, str] = {
         fit_id VARCHAR,
         config JSON,
         rrd_path VARCHAR,
+        sweep_id VARCHAR,
+        av_model VARCHAR,
+        hv0_model VARCHAR,
+        adaptation JSON,
         created_at TIMESTAMPTZ NOT NULL DEFAULT current_timestamp
+    """,
+    "run_beliefs": """
+        run_id VARCHAR NOT NULL,
+        t_s DOUBLE NOT NULL,
+        acceleration DOUBLE,
+        desired_speed DOUBLE,
+        relative_speed DOUBLE,
+        relative_distance DOUBLE,
+        tau_h_s DOUBLE,
+        ds_m DOUBLE
     """,
     "run_metrics": """
         run_id VARCHAR NOT NULL,
@@ -139,7 +166,8 @@ TABLES: dict[str, str] = {
         step_ms DOUBLE,
         iterations INTEGER,
         fallback VARCHAR,
-        br_error DOUBLE
+        br_error DOUBLE,
+        prediction_error DOUBLE
     """,
 }
 
