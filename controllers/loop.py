@@ -249,6 +249,7 @@ class Trace:
     fallback_by: np.ndarray         # (T, F) index into FALLBACK_CODES
     br_error_by: np.ndarray         # (T, F) Decision.br_error
     status_by: np.ndarray           # (T, F) solver status strings
+    prediction_error_by: np.ndarray  # (T, F) |leader's predicted u[0] - applied u[0]| (NaN: none)
     plans: list[AVPlan] = field(default_factory=list, repr=False)  # kept only if asked
 
     @property
@@ -282,6 +283,11 @@ class Trace:
         return self.br_error_by[:, self.column("HV0")]
 
     @property
+    def prediction_error(self) -> np.ndarray:
+        """|u_H[0] the AV predicted - u_H[0] HV0 applied| per step [m/s^2]."""
+        return self.prediction_error_by[:, self.column("HV0")]
+
+    @property
     def human_status_ok(self) -> np.ndarray:
         return np.isin(self.status_by[:, self.column("HV0")], SOLVED)
 
@@ -312,6 +318,7 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
     fb = np.zeros((total, nf), dtype=np.int64)
     br = np.full((total, nf), np.nan)
     status = np.full((total, nf), "", dtype=object)
+    pred = np.full((total, nf), np.nan)
     plans: list[AVPlan] = []
     for k in range(total):
         ahead = Ahead(speed_mps=float(lead[k]), preview_mps=preview(lead, k, horizon + 1))
@@ -335,6 +342,9 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
             fb[k, i] = FALLBACK_CODES.index(d.fallback) if d.fallback in FALLBACK_CODES else 1
             br[k, i] = d.br_error
             status[k, i] = d.status
+            predicted = decisions[i - 1].predicted_u_mps2 if i > 0 else None
+            if predicted is not None and np.isfinite(predicted[0]):
+                pred[k, i] = abs(float(predicted[0]) - d.u_mps2)
         if progress is not None:
             progress(k + 1, total)
     lead_speeds = np.r_[lead[total], x[total, :-1, 1]]
@@ -348,14 +358,17 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
     return Trace(names=names, t_s=np.arange(total + 1) * dt_s, pv_speed_mps=lead[:total + 1].copy(),
                  gap_m=gap, speed_mps=x[:, :, 1].copy(), accel_mps2=x[:, :, 2].copy(),
                  position_m=pos, input_mps2=inputs, step_s=step_s, iterations_by=iters,
-                 fallback_by=fb, br_error_by=br, status_by=status, plans=plans)
+                 fallback_by=fb, br_error_by=br, status_by=status, prediction_error_by=pred,
+                 plans=plans)
 
 
-def platoon(av: AVController, human: HumanPlanner, idm: IDMParams, *,
+def platoon(av: AVController, hv0: HumanPlanner | Follower, idm: IDMParams, *,
             reuse_certificate: bool = True) -> list[tuple[str, Follower]]:
-    """The paper's chain behind the PV: AV, HV0 (the human's QP), HV1-HV3 (IDM)."""
-    chain: list[tuple[str, Follower]] = [
-        ("AV", AVFollower(av)), ("HV0", HumanFollower(human, reuse_certificate=reuse_certificate))]
+    """The paper's chain behind the PV: AV, HV0, HV1-HV3 (IDM). HV0 is a human planner (its
+    QP, eq. 19) or any other follower (e.g. an IDM, for the model-mismatch study)."""
+    first: Follower = (HumanFollower(hv0, reuse_certificate=reuse_certificate)
+                       if isinstance(hv0, HumanPlanner) else hv0)
+    chain: list[tuple[str, Follower]] = [("AV", AVFollower(av)), ("HV0", first)]
     return chain + [(name, IDMFollower(idm)) for name in FOLLOWERS[2:]]
 
 
@@ -371,10 +384,11 @@ def initial_state(pv_speed0: float, av: AVParams, human: HumanParams, idm: IDMPa
     return gaps, np.full(5, v)
 
 
-def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner,
+def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner | Follower,
              idm: IDMParams, *, keep_plans: bool = False, reuse_certificate: bool = True,
              progress: Callable[[int, int], None] | None = None) -> Trace:
-    """The platoon PV -> AV -> HV0 -> HV1..HV3 over the PV profile (speeds at dt)."""
+    """The platoon PV -> AV -> HV0 -> HV1..HV3 over the PV profile (speeds at dt); HV0 as in
+    ``platoon``."""
     pv = np.asarray(pv_speed, dtype=float)
     if pv.ndim != 1 or pv.shape[0] < 2:
         raise ValueError("pv_speed must be a 1-D profile with at least 2 samples")

@@ -57,6 +57,12 @@ def register(app: typer.Typer) -> None:
         max_steps: Annotated[int | None, typer.Option(
             "--max-steps", help="truncate every PV profile to this many steps (smoke run)")]
         = None,
+        av_model: Annotated[str | None, typer.Option(
+            "--av-model", help="what the AV believes the human is: default | fit:FIT_ID | "
+            "weights:WA,WDS,WRS,WRD[,TAU_H[,DS]] (--fit ID is fit:ID)")] = None,
+        hv0: Annotated[str, typer.Option(
+            "--hv0", help="what HV0 really is: same (the AV's model) | idm | a model SPEC as "
+            "for --av-model")] = "same",
         store: Annotated[bool, typer.Option(help="store runs in the database")] = True,
         as_json: Annotated[bool, typer.Option("--json", help="print one JSON document")] = False,
     ) -> None:
@@ -64,7 +70,8 @@ def register(app: typer.Typer) -> None:
         with user_errors(), stderr_progress("evaluate") as progress:
             result = run_sweep(db, scenarios=scenario, svo=svo, fit_id=fit, pv_csv=pv_csv,
                                record_dir=record, record=not no_record, workers=workers,
-                               max_steps=max_steps, store=store, progress=progress)
+                               max_steps=max_steps, store=store, av_model=av_model, hv0=hv0,
+                               progress=progress)
         doc = result.to_dict()
         if as_json:
             echo_json(doc)

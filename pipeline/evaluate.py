@@ -25,6 +25,7 @@ from socialav import __version__
 
 from .errors import InputError
 from .fits import HumanModel, human_model
+from .models import parse_hv0_spec, parse_model_spec
 from .progress import Progress, no_progress
 from .runs import RecordHook, RunConfig, RunResult, run_matrix, store_runs
 from .scenarios import Scenario, resolve_scenarios
@@ -50,7 +51,12 @@ def parse_svo_list(text: str) -> list[float]:
             raise InputError(f"--svo: cannot read {raw!r} as an angle in radians") from exc
         if not (math.isfinite(value) and -1e-12 <= value <= math.pi / 4 + 1e-12):
             raise InputError(f"--svo: {raw!r} = {value:.4f} rad is outside [0, pi/4]")
-        out.append(min(max(value, 0.0), math.pi / 4))
+        value = min(max(value, 0.0), math.pi / 4)
+        twin = next((o for o in out if abs(o - value) <= 1e-9), None)
+        if twin is not None:
+            raise InputError(f"--svo: {raw.strip()!r} repeats the angle {twin:.6g} rad in "
+                             f"{text!r} (each angle is run once)")
+        out.append(value)
     return out
 
 
@@ -84,11 +90,12 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
               svo: str | Sequence[float] = PAPER_SVO, fit_id: str | None = None,
               human: HumanModel | None = None, pv_csv: Path | None = None,
               record_dir: Path | None = None, record: bool = True, workers: int = 0,
-              max_steps: int | None = None, store: bool = True,
-              progress: Progress = no_progress) -> SweepResult:
+              max_steps: int | None = None, store: bool = True, av_model: str | None = None,
+              hv0: str = "same", progress: Progress = no_progress) -> SweepResult:
     """Run ``scenarios`` (a spec like ``"commute,ngsim"`` or Scenario records) at the angles
-    ``svo`` (a spec like ``"0,pi/4"`` or radians) against ``human`` (default: the fit
-    ``fit_id``, else the newest fit in ``db``, else the default human).
+    ``svo`` (a spec like ``"0,pi/4"`` or radians) with the AV believing ``human`` (or the
+    SPEC ``av_model``, ``pipeline.models``; default: the fit ``fit_id``, else the newest fit in
+    ``db``, else the default human) and HV0 being ``hv0`` (``same``, ``idm`` or a SPEC).
 
     ``record``: one ``.rrd`` per run into ``record_dir`` (default ``recordings/`` next to the
     database). ``workers``: processes (0: the core count). ``max_steps`` truncates every profile
@@ -101,12 +108,23 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
         raise InputError("--svo: no angles given")
     if max_steps is not None and max_steps < 2:
         raise InputError(f"--max-steps must be at least 2, got {max_steps}")
+    if workers < 0:
+        raise InputError(f"--workers must be at least 1 (or 0 for the core count), got {workers}")
+    if record and record_dir is not None and record_dir.exists() and not record_dir.is_dir():
+        raise InputError("--record: is an existing file, not a folder", record_dir)
     chosen = (resolve_scenarios(scenarios, db, pv_csv) if isinstance(scenarios, str)
               else list(scenarios))
     chosen = [s.truncated(max_steps) for s in chosen]
-    model = human if human is not None else human_model(db, fit_id)
+    if av_model is not None and (fit_id is not None or human is not None):
+        raise InputError("--av-model and --fit name the same thing: give one of them")
+    belief = (parse_model_spec(av_model, db) if av_model is not None else None)
+    model = (belief.model if belief is not None else
+             human if human is not None else human_model(db, fit_id))
+    hv0_model = parse_hv0_spec(hv0, db)
     configs = [RunConfig(svo=a, weights=model.weights, tau_h_s=model.tau_h_s,
-                         fit_id=model.fit_id, ds_m=model.ds_m) for a in angles]
+                         fit_id=model.fit_id, ds_m=model.ds_m,
+                         av_spec=belief.spec if belief is not None else None, hv0=hv0_model)
+               for a in angles]
     hook: RecordHook | None = None
     out_dir = None
     if record:
@@ -130,12 +148,14 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
     options = {"scenarios": [s.name for s in chosen], "svo": angles, "workers": n_workers,
                "record": record, "max_steps": max_steps,
                "human": {"weights": model.weights.as_dict(), "tau_h_s": model.tau_h_s,
-                         "ds_m": model.ds_m}}
+                         "ds_m": model.ds_m},
+               "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model}
     if store:
         with Store(db) as st, st.transaction():
             st.insert_frame("sweeps", pd.DataFrame([{
                 "sweep_id": sweep_id, "options": json.dumps(options),
-                "av_model": configs[0].av_model, "hv0_model": "same", "fit_id": model.fit_id,
+                "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model,
+                "fit_id": model.fit_id,
                 "max_steps": max_steps, "engine": "local", "n_runs": len(results),
                 "code_version": __version__}]))
             store_runs(st, results)

@@ -24,16 +24,18 @@ from threadpoolctl import threadpool_limits
 from socialav import __version__
 
 from ..controllers.human import HumanPlanner
-from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, Trace, simulate
+from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, Follower, IDMFollower, Trace, simulate
 from ..controllers.metrics import RunMetrics, compute_metrics
 from ..controllers.params import (
     DEFAULT_HUMAN_WEIGHTS,
     DEFAULT_STANDSTILL_GAP_M,
     DEFAULT_TAU_H_S,
+    HumanParams,
     HumanWeights,
     IDMParams,
 )
 from ..controllers.stackelberg import StackelbergController
+from .models import HV0Model
 from .scenarios import Scenario
 from .store import Store
 
@@ -47,11 +49,21 @@ class RunConfig:
     tau_h_s: float = DEFAULT_TAU_H_S
     fit_id: str | None = None
     ds_m: float = DEFAULT_STANDSTILL_GAP_M
+    av_spec: str | None = None
+    hv0: HV0Model = HV0Model("same")
 
     @property
     def av_model(self) -> str:
-        """The AV's belief about the human as a SPEC (DESIGN.md): ``fit:ID`` or ``default``."""
+        """The AV's belief about the human as a SPEC (DESIGN.md): ``fit:ID``, ``weights:...``
+        or ``default``."""
+        if self.av_spec is not None:
+            return self.av_spec
         return f"fit:{self.fit_id}" if self.fit_id else "default"
+
+    @property
+    def hv0_model(self) -> str:
+        """What HV0 really is, as a SPEC: ``same``, ``idm`` or a model SPEC."""
+        return self.hv0.spec
 
 
 @dataclass(frozen=True)
@@ -66,7 +78,6 @@ class RunResult:
     wall_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
     sweep_id: str | None = None
-    hv0_model: str = "same"
 
     def solver_stats(self) -> dict[str, Any]:
         ms = self.trace.av_step_s * 1e3
@@ -84,6 +95,7 @@ class RunResult:
             "max_br_error": float(finite.max()) if finite.size else None,
             "share_br_error_le_1e-5": float(np.mean(finite <= 1e-5)) if finite.size else None,
             "human_failures": int(np.count_nonzero(~self.trace.human_status_ok)),
+            **_prediction_stats(self.trace.prediction_error),
         }
 
     def to_dict(self) -> dict[str, Any]:
@@ -92,7 +104,7 @@ class RunResult:
             "run_id": self.run_id,
             "sweep_id": self.sweep_id,
             "av_model": self.config.av_model,
-            "hv0_model": self.hv0_model,
+            "hv0_model": self.config.hv0_model,
             "adaptation": None,
             "scenario": self.scenario,
             "svo": self.config.svo,
@@ -112,20 +124,46 @@ class RunResult:
         }
 
 
+def _prediction_stats(err: np.ndarray) -> dict[str, float | None]:
+    """The AV's prediction error of HV0's applied input u_H[0] [m/s^2] (median, p99, max)."""
+    finite = err[np.isfinite(err)]
+    if not finite.size:
+        return {"median_prediction_error": None, "p99_prediction_error": None,
+                "max_prediction_error": None}
+    return {"median_prediction_error": float(np.median(finite)),
+            "p99_prediction_error": float(np.percentile(finite, 99)),
+            "max_prediction_error": float(finite.max())}
+
+
 def run_scenario(scenario: Scenario, config: RunConfig, *, keep_plans: bool = False,
                  progress: Callable[[int, int], None] | None = None) -> RunResult:
     """One closed-loop run: the Stackelberg AV at angle phi, HV0 best-responding, IDM behind."""
     v_l = scenario.speed_limit_mps
     ctrl = StackelbergController(weights=config.weights, svo=config.svo, tau_h=config.tau_h_s,
                                  speed_limit=v_l, standstill_gap_m=config.ds_m)
-    human = HumanPlanner(ctrl.human_params, ctrl.model)
     t0 = time.perf_counter()
     with threadpool_limits(1):
-        trace = simulate(scenario.pv_speed_mps, ctrl, human, IDMParams(desired_speed_mps=v_l),
-                         keep_plans=keep_plans, progress=progress)
+        trace = simulate(scenario.pv_speed_mps, ctrl, hv0_follower(config.hv0, ctrl, v_l),
+                         IDMParams(desired_speed_mps=v_l), keep_plans=keep_plans,
+                         progress=progress)
     return RunResult(run_id=uuid.uuid4().hex[:12], scenario=scenario.name, config=config,
                      speed_limit_mps=v_l, trace=trace, metrics=compute_metrics(trace),
                      wall_s=time.perf_counter() - t0)
+
+
+def hv0_follower(hv0: HV0Model, ctrl: StackelbergController, speed_limit_mps: float
+                 ) -> HumanPlanner | Follower:
+    """HV0 of a run: the AV's own human model (``same``, the paper's setup), another human's
+    QP, or an IDM. Only ``same`` shares the AV's certificate; the others plan on their own."""
+    if hv0.kind == "same":
+        return HumanPlanner(ctrl.human_params, ctrl.model)
+    if hv0.kind == "idm":
+        return IDMFollower(IDMParams(desired_speed_mps=speed_limit_mps))
+    assert hv0.human is not None
+    m = hv0.human.model
+    params = HumanParams(weights=m.weights, tau_h_s=m.tau_h_s, standstill_gap_m=m.ds_m,
+                         speed_limit_mps=speed_limit_mps)
+    return HumanPlanner(params, ctrl.model)
 
 
 RecordHook = Callable[[RunResult, Path], str]
@@ -174,7 +212,7 @@ def store_runs(store: Store, results: Sequence[RunResult]) -> None:
                 "run_id": r.run_id, "scenario": r.scenario, "svo": r.config.svo,
                 "fit_id": r.config.fit_id, "config": json.dumps(cfg), "rrd_path": r.rrd_path,
                 "sweep_id": r.sweep_id, "av_model": r.config.av_model,
-                "hv0_model": r.hv0_model}]))
+                "hv0_model": r.config.hv0_model}]))
             store.insert_frame("run_metrics", pd.DataFrame([
                 {"run_id": r.run_id, "vehicle": name, "mean_gap_m": v.mean_gap_m,
                  "mean_time_headway_s": v.mean_time_headway_s, "min_gap_m": v.min_gap_m,
@@ -203,6 +241,8 @@ def steps_frame(r: RunResult) -> pd.DataFrame:
             f["iterations"] = np.r_[tr.iterations, -1]
             f["fallback"] = [FALLBACK_CODES[j] for j in tr.fallback] + [""]
             f["br_error"] = np.r_[tr.br_error, pad]
+        if name == "HV0":
+            f["prediction_error"] = np.r_[tr.prediction_error, pad]
         frames.append(f)
     out = pd.concat(frames, ignore_index=True)
     out.insert(0, "run_id", r.run_id)

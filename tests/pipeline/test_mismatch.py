@@ -1,0 +1,76 @@
+"""Model mismatch (issue 11): the AV's belief vs what HV0 really is, through `evaluate`."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from socialav.pipeline.cli import app
+from socialav.pipeline.errors import InputError
+from socialav.pipeline.evaluate import run_sweep
+from socialav.pipeline.models import parse_hv0_spec, parse_model_spec
+from socialav.pipeline.scenarios import commute_profile, scenario_from_profile
+from typer.testing import CliRunner
+
+OTHER = "weights:4,0.01,1.5,0.8,1.4,6.0"
+
+
+def _urban(steps: int = 600) -> list:
+    pv = commute_profile()
+    return [scenario_from_profile("commute", pv[:steps + 1], float(pv.max()))]
+
+
+def test_model_specs(tmp_path: Path) -> None:
+    db = tmp_path / "none.duckdb"
+    assert parse_model_spec("default", db).spec == "default"
+    choice = parse_model_spec(OTHER, db)
+    assert choice.model.weights.as_dict() == {"acceleration": 4.0, "desired_speed": 0.01,
+                                              "relative_speed": 1.5, "relative_distance": 0.8}
+    assert (choice.model.tau_h_s, choice.model.ds_m) == (1.4, 6.0)
+    assert parse_model_spec("weights:1,1,1,1", db).model.tau_h_s == 1.0
+    assert parse_hv0_spec("idm", db).spec == "idm"
+    for bad in ("weights:1,2", "weights:1,2,3,x", "weights:1,-2,3,4", "fit:", "person"):
+        with pytest.raises(InputError):
+            parse_model_spec(bad, db)
+    with pytest.raises(InputError, match="irl-nope"):
+        parse_hv0_spec("fit:irl-nope", db)
+
+
+def test_the_av_predicts_its_own_model_exactly_and_a_stranger_not() -> None:
+    """HV0 = the AV's model: the prediction of u_H[0] is the certificate (error ~ 0). HV0 =
+    another human: it plans on its own and the AV's prediction misses."""
+    same = run_sweep(Path("unused.duckdb"), scenarios=_urban(), svo=[math.pi / 4],
+                     record=False, store=False, workers=1, av_model="default")
+    other = run_sweep(Path("unused.duckdb"), scenarios=_urban(), svo=[math.pi / 4],
+                      record=False, store=False, workers=1, av_model="default", hv0=OTHER)
+    err_same = same.runs[0].trace.prediction_error
+    err_other = other.runs[0].trace.prediction_error
+    assert np.nanmax(err_same) < 1e-5
+    assert np.nanmedian(err_other) > 1e-3
+    doc = other.runs[0].to_dict()
+    assert doc["av_model"] == "default" and doc["hv0_model"] == "weights:4,0.01,1.5,0.8,1.4,6"
+    assert doc["solver"]["max_prediction_error"] == pytest.approx(np.nanmax(err_other))
+    # HV0 starts at its own equilibrium: d_s + tau_H v with its own d_s and tau_H
+    v0 = other.runs[0].trace.speed_mps[0, 1]
+    assert other.runs[0].trace.gap_m[0, 1] == pytest.approx(6.0 + 1.4 * v0)
+
+
+def test_hv0_idm_runs_collision_free_over_stop_and_go(tmp_path: Path) -> None:
+    db = tmp_path / "m.duckdb"
+    res = CliRunner().invoke(app, ["evaluate", "--db", str(db), "--svo", "0,pi/4", "--hv0",
+                                   "idm", "--max-steps", "2500", "--no-record", "--json",
+                                   "--workers", "2"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["sweep_id"].startswith("sweep-")
+    for run in doc["runs"]:
+        assert run["hv0_model"] == "idm" and run["av_model"] == "default"
+        assert run["adaptation"] is None and run["sweep_id"] == doc["sweep_id"]
+        assert all(g > 0 for g in run["min_gap_m"].values()), run["min_gap_m"]
+        assert run["min_gap_m"]["AV"] >= 5.0 - 1e-6
+    bad = CliRunner().invoke(app, ["evaluate", "--db", str(db), "--svo", "0", "--hv0",
+                                   "weights:1,2", "--no-record"])
+    assert bad.exit_code == 2 and "--hv0" in bad.stderr
