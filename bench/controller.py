@@ -1,14 +1,21 @@
-"""Bench (issue 3): the Stackelberg controller over the commute run, against a nested baseline.
+"""Bench (issue 12): the Stackelberg controller's three backends, its optimality against a
+nested baseline, and where a step's time goes.
 
-Run: ``.venv/bin/python bench/controller.py [--quick STEPS] [--no-angles]``. Single-threaded BLAS
-throughout (threadpoolctl). Prints, at phi = pi/4 over the commute (speed limit = its max):
-per-step wall time (median, p95, p99, max), mean piece iterations, fallbacks by kind, max
-br_error and the share of steps with br_error <= 1e-5; then a nested baseline (Sadigh et al.
-2016: scipy SLSQP on u_AV with the input bounds and the AV's state rows, the human's QP re-solved
-by HumanPlanner inside every function evaluation, finite-difference gradients) on 50 states of
-the same trace, its median time per step and the bilevel cost ratio ours / nested (both costs
-evaluated with an independent best response); then the commute at phi = 0, pi/12, pi/6, pi/4
-with fallbacks, exceptions, mean gaps and time headways.
+Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--baseline K]
+[--angle-steps K]``. Single-threaded BLAS throughout (threadpoolctl). Prints
+
+1. one table over the commute and a stop-and-go profile (PV 0-15 m/s with 8 s standstills) at
+   phi = pi/4 for solver = daqp / osqp / cvxpy: per-step wall time (median, p99, max), per-step
+   CPU time (process time, less sensitive to other load on the machine), piece QPs per step,
+   fallbacks, rejected walks, max br_error and the share of steps with br_error <= 1e-5;
+2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, certificate, rest),
+   and the certificate's DAQP warm start (the predicting piece's working set) against a cold
+   start on the same calls: the speed-up of this issue that is measurable in isolation;
+3. optimality on ``--baseline`` states of the pi/4 commute trace: the bilevel cost (eq. 7,
+   exact best response) of our in-loop plan against nested SLSQP (Sadigh et al. 2016: SLSQP on
+   u_AV, the human re-solved in every evaluation) started from the egoistic plan and from our
+   plan, and small feasible perturbations of our plan (counted);
+4. the commute at phi = 0, pi/12, pi/6, pi/4 (``--angle-steps``): exceptions, fallbacks.
 """
 
 from __future__ import annotations
@@ -16,6 +23,8 @@ from __future__ import annotations
 import argparse
 import time
 import traceback
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
@@ -26,149 +35,290 @@ from socialav.controllers import (
     StackelbergController,
 )
 from socialav.controllers.loop import FALLBACK_CODES, Trace, pv_preview, simulate
-from socialav.controllers.metrics import compute_metrics
 from socialav.pipeline.scenarios import commute_profile
 from threadpoolctl import threadpool_limits
 
 ANGLES = (0.0, np.pi / 12, np.pi / 6, np.pi / 4)
-N_BASELINE = 50
+PHI = np.pi / 4
+BACKEND_START = 450     # backend windows: the commute braking 12 -> 0.6 m/s, stop-go from 10 s
 
 
-def make_controller(phi: float, vmax: float) -> StackelbergController:
+def stop_and_go(steps: int) -> np.ndarray:
+    """PV speed: 0 -> 15 -> 0 m/s in 40 s (raised cosine, |a| <= 1.2 m/s^2), then 8 s stopped."""
+    t = np.arange(steps + 1) * 0.1
+    phase = t % 48.0
+    return np.where(phase < 40.0, 7.5 * (1.0 - np.cos(2.0 * np.pi * phase / 40.0)), 0.0)
+
+
+def make(phi: float, vmax: float, solver: str = "daqp") -> StackelbergController:
     return StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=phi, tau_h=1.0,
-                                 speed_limit=vmax)
+                                 speed_limit=vmax, solver=solver)  # type: ignore[arg-type]
 
 
-def run(pv: np.ndarray, phi: float, keep_plans: bool = False
-        ) -> tuple[Trace, StackelbergController]:
-    vmax = float(pv.max())
-    ctrl = make_controller(phi, vmax)
-    tr = simulate(pv, ctrl, HumanPlanner(ctrl.human_params), IDMParams(desired_speed_mps=vmax),
-                  keep_plans=keep_plans)
-    return tr, ctrl
+class Timer:
+    """CPU time and calls of wrapped functions, by name."""
+
+    def __init__(self) -> None:
+        self.cpu: dict[str, float] = {}
+        self.calls: dict[str, int] = {}
+
+    def wrap(self, name: str, fn: Callable[..., Any]) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.process_time()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.cpu[name] = self.cpu.get(name, 0.0) + time.process_time() - t0
+                self.calls[name] = self.calls.get(name, 0) + 1
+        return timed
 
 
-def fallback_counts(tr: Trace) -> dict[str, int]:
-    return {FALLBACK_CODES[i] or "none": int((tr.fallback == i).sum())
-            for i in range(len(FALLBACK_CODES))}
+SPEED_LIMIT: dict[int, float] = {}   # id of a (truncated) profile -> its full profile's max
 
 
-def nested_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
-                h_x0: np.ndarray, pv: np.ndarray, u: np.ndarray) -> float:
+def run(pv: np.ndarray, phi: float, solver: str = "daqp", timer: Timer | None = None,
+        keep_plans: bool = False) -> tuple[Trace, StackelbergController, np.ndarray]:
+    """One closed loop as pipeline/runs.py builds it (v_L = max of the whole PV profile,
+    Table I, also for a truncated run); returns the trace, the controller and the per-plan
+    CPU seconds."""
+    vmax = SPEED_LIMIT.get(id(pv.base) if pv.base is not None else id(pv), float(pv.max()))
+    ctrl = make(phi, vmax, solver)
+    human = HumanPlanner(ctrl.human_params, ctrl.model)
+    cpu: list[float] = []
+    plan = ctrl.plan
+
+    def timed_plan(*args: Any) -> Any:
+        t0 = time.process_time()
+        out = plan(*args)
+        cpu.append(time.process_time() - t0)
+        return out
+
+    ctrl.plan = timed_plan  # type: ignore[method-assign]
+    if timer is not None:
+        ctrl.pieces.piece = timer.wrap("piece maps", ctrl.pieces.piece)  # type: ignore[method-assign]
+        ctrl.pieces.region = timer.wrap("region", ctrl.pieces.region)  # type: ignore[method-assign]
+        ctrl._qp.solve = timer.wrap("piece QP", ctrl._qp.solve)  # type: ignore[method-assign]
+        ctrl._qp.solve_soft = timer.wrap("piece QP", ctrl._qp.solve_soft)  # type: ignore[method-assign]
+        ctrl.human.plan = timer.wrap("certificate", ctrl.human.plan)  # type: ignore[method-assign]
+    tr = simulate(pv, ctrl, human, IDMParams(desired_speed_mps=vmax), keep_plans=keep_plans)
+    return tr, ctrl, np.array(cpu)
+
+
+def fallback_counts(tr: Trace) -> str:
+    counts = {FALLBACK_CODES[i] or "none": int((tr.fallback == i).sum())
+              for i in range(len(FALLBACK_CODES))}
+    return " ".join(f"{k}={v}" for k, v in counts.items() if v and k != "none") or "0"
+
+
+def backend_table(profiles: dict[str, np.ndarray], solvers: tuple[str, ...] = ("daqp",),
+                  header: bool = True) -> None:
+    if header:
+        print("== 1. backends at phi = pi/4 (wall ms per step; CPU ms = process time per "
+              "plan; QPs = piece QPs per step)")
+        print(f"{'solver':6} {'scenario':19} {'steps':>5} {'median':>7} {'p99':>7} {'max':>7} "
+              f"{'cpu med':>7} {'cpu p99':>7} {'QPs/st':>6} {'QPs p99':>7} {'rej':>3} "
+              f"{'max br_err':>10} {'br<=1e-5':>8}  fallbacks")
+    for solver in solvers:
+        for name, pv in profiles.items():
+            tr, ctrl, cpu = run(pv, PHI, solver)
+            ms, br = tr.av_step_s * 1e3, tr.br_error
+            fin = np.isfinite(br)
+            print(f"{solver:6} {name:19} {tr.n_steps:5d} {np.median(ms):7.2f} "
+                  f"{np.percentile(ms, 99):7.2f} {ms.max():7.1f} {np.median(cpu) * 1e3:7.2f} "
+                  f"{np.percentile(cpu, 99) * 1e3:7.2f} {tr.iterations.mean():6.2f} "
+                  f"{np.percentile(tr.iterations, 99):7.0f} {ctrl.rejected_walks:3d} "
+                  f"{np.nanmax(br) if fin.any() else float('nan'):10.2g} "
+                  f"{np.mean(fin & (br <= 1e-5)):8.4f}  {fallback_counts(tr)}", flush=True)
+
+
+def breakdown(profiles: dict[str, np.ndarray]) -> None:
+    print("== 2. where a DAQP step's CPU time goes (phi = pi/4)")
+    for name, pv in profiles.items():
+        timer = Timer()
+        tr, _, cpu = run(pv, PHI, "daqp", timer)
+        total = cpu.sum()
+        parts = ", ".join(
+            f"{k} {timer.cpu[k] / tr.n_steps * 1e3:.3f} ms/step ({timer.calls[k] / tr.n_steps:.2f}"
+            f" calls, {timer.cpu[k] / timer.calls[k] * 1e6:.0f} us each)" for k in timer.cpu)
+        rest = total - sum(timer.cpu.values())
+        print(f"{name}: total {total / tr.n_steps * 1e3:.3f} ms/step: {parts}, rest "
+              f"{rest / tr.n_steps * 1e3:.3f} ms/step")
+    # the certificate's warm start against a cold DAQP on the same calls
+    pv = profiles["stop-go"]
+    tr, ctrl, _ = run(pv, PHI, "daqp", keep_plans=True)
+    human = ctrl.human
+    warm_t: list[float] = []
+    cold_t: list[float] = []
+    warm_it: list[int] = []
+    cold_it: list[int] = []
+    for k, plan in enumerate(tr.plans[:400]):
+        cert = plan.certificate
+        if cert is None or plan.fallback:
+            continue
+        h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
+        guess = ctrl.pieces.pattern_of(cert.duals).side if cert.duals is not None else None
+        for active, times, its in ((guess, warm_t, warm_it), (None, cold_t, cold_it)):
+            t0 = time.process_time()
+            out = human.plan(h_x0, plan.av_states[:, 1], active)
+            times.append(time.process_time() - t0)
+            its.append(out.iterations)
+    print(f"certificate (human QP, DAQP + exact polish) on {len(warm_t)} stop-and-go steps: "
+          f"warm start from the piece's pattern median {np.median(warm_t) * 1e6:.0f} us, "
+          f"{np.median(warm_it):.0f} DAQP iterations; cold {np.median(cold_t) * 1e6:.0f} us, "
+          f"{np.median(cold_it):.0f} iterations")
+
+
+def exact_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
+               h_x0: np.ndarray, pv: np.ndarray, u: np.ndarray) -> float:
     """Bilevel cost (eq. 7) of AV inputs u with the human's best response re-solved."""
     av_states = ctrl.model.predict(av_x0, u, pv)
     br = human.plan(h_x0, av_states[:, 1])
     return ctrl.bilevel_cost(av_x0, pv, u, br.states[1:, 1])
 
 
-def nested_plan(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
-                h_x0: np.ndarray, pv: np.ndarray) -> tuple[np.ndarray, float]:
-    """SLSQP on u_AV from the egoistic plan; returns (u, cost)."""
+def nested(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
+           h_x0: np.ndarray, pv: np.ndarray, u0: np.ndarray) -> float:
+    """SLSQP on u_AV from u0 (AV bounds as constraints); the cost of its AV-feasible result
+    (inf when SLSQP ends infeasible)."""
     rows = ctrl.avqp.rows
-    u0, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
     _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
     g = ctrl.avqp.G
     lo_g, hi_g = lo[rows.states], hi[rows.states]
     cons = [{"type": "ineq", "fun": lambda u: g @ u - lo_g, "jac": lambda u: g},
             {"type": "ineq", "fun": lambda u: hi_g - g @ u, "jac": lambda u: -g}]
-    res = minimize(lambda u: nested_cost(ctrl, human, av_x0, h_x0, pv, u), u0, method="SLSQP",
+    res = minimize(lambda u: exact_cost(ctrl, human, av_x0, h_x0, pv, u), u0, method="SLSQP",
                    bounds=list(zip(lo[rows.inputs], hi[rows.inputs], strict=True)),
-                   constraints=cons, options={"maxiter": 100, "ftol": 1e-9})
+                   constraints=cons, options={"maxiter": 100, "ftol": 1e-10})
     u = np.clip(res.x, lo[rows.inputs], hi[rows.inputs])
-    return u, nested_cost(ctrl, human, av_x0, h_x0, pv, u)
+    if ctrl.avqp.violation(av_x0, pv, u) > 1e-6:
+        return float("inf")
+    return exact_cost(ctrl, human, av_x0, h_x0, pv, u)
 
 
-def main_run(pv: np.ndarray) -> None:
-    phi = np.pi / 4
-    t0 = time.perf_counter()
-    tr, ctrl = run(pv, phi, keep_plans=True)
-    wall = time.perf_counter() - t0
-    ms = tr.av_step_s * 1e3
-    br = tr.br_error
-    fin = np.isfinite(br)
-    print(f"== Stackelberg, phi = pi/4, {tr.n_steps} steps of the commute ({wall:.1f} s wall)")
-    print(f"step time ms: median {np.median(ms):.2f}  p95 {np.percentile(ms, 95):.2f}  "
-          f"p99 {np.percentile(ms, 99):.2f}  max {ms.max():.2f}")
-    print(f"piece iterations: mean {tr.iterations.mean():.2f}  max {tr.iterations.max()}")
-    print(f"fallbacks: {fallback_counts(tr)}")
-    print(f"br_error: max {np.nanmax(br) if fin.any() else float('nan'):.3g}  "
-          f"share <= 1e-5 {np.mean(fin & (br <= 1e-5)):.4f} (NaN steps counted as misses: "
-          f"{int((~fin).sum())})")
-    # nested baseline on every ~(T/50)-th state of the same trace
-    stride = max(tr.n_steps // N_BASELINE, 1)
-    ks = np.arange(0, tr.n_steps, stride)[:N_BASELINE]
+def perturbation_check(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
+                       h_x0: np.ndarray, pv: np.ndarray, u: np.ndarray, base: float,
+                       rng: np.random.Generator) -> tuple[int, int, float]:
+    """Random directions in the null space of the active AV bounds, steps 1e-3 and 1e-2:
+    (evaluated, improving by > 1e-7 relative, best relative improvement)."""
+    _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
+    n = u.shape[0]
+    a = np.vstack([np.eye(n), ctrl.avqp.G])
+    val = a @ u
+    act = (val - lo <= 1e-7) | (hi - val <= 1e-7)
+    basis = np.eye(n)
+    if act.any():
+        _, sv, vt = np.linalg.svd(a[act])
+        basis = vt[int(np.sum(sv > 1e-9)):].T
+    evaluated = improved = 0
+    best = 0.0
+    for _ in range(10 if basis.shape[1] else 0):
+        d = basis @ rng.standard_normal(basis.shape[1])
+        d /= np.linalg.norm(d)
+        for step in (1e-3, 1e-2):
+            up = u + step * d
+            if ctrl.avqp.violation(av_x0, pv, up) > 1e-9:
+                continue
+            evaluated += 1
+            rel = (base - exact_cost(ctrl, human, av_x0, h_x0, pv, up)) / (1.0 + abs(base))
+            best = max(best, rel)
+            improved += int(rel > 1e-7)
+    return evaluated, improved, best
+
+
+def optimality(pv: np.ndarray, n_states: int) -> None:
+    tr, ctrl, _ = run(pv, PHI, "daqp", keep_plans=True)
     human = HumanPlanner(ctrl.human_params, ctrl.model)
     n = ctrl.model.horizon
-    times, ratios, full_ratios, diffs = [], [], [], []
+    rng = np.random.default_rng(0)
+    ks = np.linspace(0, tr.n_steps - 1, n_states).astype(int)
+    ratios: list[float] = []
+    excess_pol: list[float] = []
+    t_nested: list[float] = []
+    worst: list[str] = []
+    failed = 0
+    evaluated = improved = 0
+    worst_pert = 0.0
     for k in ks:
+        plan = tr.plans[int(k)]
         av_x0 = np.array([tr.gap_m[k, 0], tr.speed_mps[k, 0], tr.accel_mps2[k, 0]])
         h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
         prev = pv_preview(pv, int(k), n)
-        t1 = time.perf_counter()
-        _, c_nested = nested_plan(ctrl, human, av_x0, h_x0, prev)
-        times.append(time.perf_counter() - t1)
-        c_ours = nested_cost(ctrl, human, av_x0, h_x0, prev, tr.plans[int(k)].u_av)
-        ratios.append(c_ours / c_nested if c_nested > 0 else 1.0)
-        diffs.append((c_ours - c_nested, c_ours, c_nested, int(k)))
-        # the same state solved cold with the piece walk run to convergence (up to 50 pieces)
-        full = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=phi, tau_h=1.0,
-                                     speed_limit=ctrl.human_params.speed_limit_mps,
-                                     max_piece_iterations=50)
-        u_full = full.plan(av_x0, h_x0, prev).u_av
-        c_full = nested_cost(ctrl, human, av_x0, h_x0, prev, u_full)
-        full_ratios.append(c_ours / c_full if c_full > 0 else 1.0)
+        ours = exact_cost(ctrl, human, av_x0, h_x0, prev, plan.u_av)
+        u_ego, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, prev)
+        t0 = time.perf_counter()
+        c_ego = nested(ctrl, human, av_x0, h_x0, prev, u_ego)
+        t_nested.append(time.perf_counter() - t0)
+        c_pol = nested(ctrl, human, av_x0, h_x0, prev, plan.u_av)
+        # relative excess over the better nested plan (costs below 1 compared absolutely: at
+        # an equilibrium both are ~1e-14 and a ratio means nothing)
+        ref = min(c_ego, c_pol)
+        if not np.isfinite(ref):
+            failed += 1          # SLSQP ended AV-infeasible from both starts
+            continue
+        ratios.append((ours - ref) / max(abs(ref), 1.0))
+        if ratios[-1] > 1e-3:
+            worst.append(f"step {k}: +{ratios[-1]:.2%} ({plan.fallback or 'no fallback'}, "
+                         f"{plan.iterations} piece QPs, v_AV {av_x0[1]:.1f} m/s)")
+        excess_pol.append((ours - min(c_pol, ours)) / max(abs(ours), 1.0))
+        e, i, b = perturbation_check(ctrl, human, av_x0, h_x0, prev, plan.u_av, ours, rng)
+        evaluated, improved, worst_pert = evaluated + e, improved + i, max(worst_pert, b)
     r = np.array(ratios)
-    print(f"== nested baseline (SLSQP + HumanPlanner per evaluation) on {ks.size} states "
-          f"(every {stride}th step)")
-    print(f"nested time per step: median {np.median(times) * 1e3:.1f} ms; ours on the same "
-          f"steps: median {np.median(ms[ks]):.2f} ms")
-    print(f"bilevel cost ours / nested: median {np.median(r):.4f}  min {r.min():.4f}  "
-          f"max {r.max():.4f}  ours lower on {int((r < 1 - 1e-6).sum())}, higher on "
-          f"{int((r > 1 + 1e-6).sum())}")
-    worst = max(diffs)
-    print(f"largest absolute excess ours - nested: {worst[0]:.4g} (ours {worst[1]:.6g}, nested "
-          f"{worst[2]:.6g}, step {worst[3]}); worst ratio at step "
-          f"{diffs[int(np.argmax(r))][3]} (ours {diffs[int(np.argmax(r))][1]:.4g}, nested "
-          f"{diffs[int(np.argmax(r))][2]:.4g})")
-    fr = np.array(full_ratios)
-    print(f"bilevel cost ours (in the loop, one piece QP per step) / full walk (cold, up to 50 "
-          f"pieces): median {np.median(fr):.6f}  max {fr.max():.6f}")
+    ep = np.array(excess_pol)
+    print(f"== 3. optimality on {ks.size} states of the pi/4 commute (in-loop plans, exact best "
+          f"response); nested SLSQP median {np.median(t_nested):.2f} s per state")
+    print(f"ours - best nested (from the egoistic plan or from ours), relative to max(nested, "
+          f"1): median {np.median(r):.2e}  max {r.max():.2e}; <= 0.1% on "
+          f"{np.mean(r <= 1e-3) * 100:.1f}% of states; > 1% on {int((r > 1e-2).sum())}; ours "
+          f"lower than both on {int((r < -1e-6).sum())}; SLSQP infeasible from both starts on "
+          f"{failed} (left out)")
+    for line in worst:
+        print(f"   above nested + 0.1%: {line}")
+    print(f"nested SLSQP from our plan improves it by: median {np.median(ep):.2e}, max "
+          f"{ep.max():.2e} relative; > 1e-4 on {int((ep > 1e-4).sum())} states")
+    print(f"small feasible perturbations: {evaluated} evaluated, {improved} improving by more "
+          f"than 1e-7 relative (largest improvement {worst_pert:.2e})")
 
 
 def angles_run(pv: np.ndarray) -> None:
-    print(f"== commute at four angles ({pv.shape[0] - 1} steps each)")
+    print(f"== 4. commute at four angles ({pv.shape[0] - 1} steps each, daqp)")
     for phi in ANGLES:
         try:
-            t0 = time.perf_counter()
-            tr, _ = run(pv, phi)
-            wall = time.perf_counter() - t0
+            tr, ctrl, _ = run(pv, phi)
         except Exception:  # noqa: BLE001 - the bench reports, it does not stop
             print(f"phi = {phi:.4f}: EXCEPTION\n{traceback.format_exc()}")
             continue
-        m = compute_metrics(tr)
-        br = tr.br_error
-        ms = tr.av_step_s * 1e3
-        gaps = " ".join(f"{k} {v.mean_gap_m:.2f}" for k, v in m.vehicles.items())
-        heads = " ".join(f"{k} {v.mean_time_headway_s:.3f}" for k, v in m.vehicles.items())
-        print(f"phi = {phi:.4f} ({wall:.0f} s): exceptions 0; fallbacks {fallback_counts(tr)}; "
-              f"median {np.median(ms):.2f} ms, max {ms.max():.1f} ms; br<=1e-5 share "
-              f"{np.mean(np.isfinite(br) & (br <= 1e-5)):.4f}")
-        print(f"   mean gap m: {gaps}; traffic {m.traffic_mean_gap_m:.2f}")
-        print(f"   mean time headway s: {heads}; traffic {m.traffic_mean_time_headway_s:.3f}")
+        ms, br = tr.av_step_s * 1e3, tr.br_error
+        print(f"phi = {phi:.4f}: exceptions 0; fallbacks {fallback_counts(tr)}; rejected walks "
+              f"{ctrl.rejected_walks}; median {np.median(ms):.2f} ms, p99 "
+              f"{np.percentile(ms, 99):.2f} ms, max {ms.max():.1f} ms; br<=1e-5 share "
+              f"{np.mean(np.isfinite(br) & (br <= 1e-5)):.4f}", flush=True)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--quick", type=int, default=0, help="limit the commute to STEPS steps")
-    ap.add_argument("--no-angles", action="store_true", help="skip the four-angle runs")
+    ap.add_argument("--steps", type=int, default=0, help="commute steps (default: all)")
+    ap.add_argument("--backend-steps", type=int, default=100,
+                    help="steps of each profile for the osqp and cvxpy backends")
+    ap.add_argument("--baseline", type=int, default=50, help="states for the nested baseline")
+    ap.add_argument("--angle-steps", type=int, default=600, help="steps of the angle runs")
     args = ap.parse_args()
-    pv = commute_profile()
-    if args.quick:
-        pv = pv[:args.quick + 1]
+    full = commute_profile()
+    commute = full[:args.steps + 1] if args.steps else full[:]
+    stop_go = stop_and_go(1200)
+    SPEED_LIMIT[id(full)] = float(full.max())
+    SPEED_LIMIT[id(stop_go)] = float(stop_go.max())
+    profiles = {"commute": commute, "stop-go": stop_go[:min(commute.shape[0], 1201)]}
     with threadpool_limits(1):
-        main_run(pv)
-        if not args.no_angles:
-            angles_run(pv)
+        backend_table({"commute": commute, "stop-go": profiles["stop-go"]})
+        # the OSQP and cvxpy backends on shorter windows of the same profiles (standstill
+        # steps included), DAQP again on the same windows
+        k = args.backend_steps
+        windows = {f"commute[{BACKEND_START}:+{k}]": full[BACKEND_START:BACKEND_START + k + 1],
+                   f"stop-go[100:+{k}]": stop_go[100:100 + k + 1]}
+        backend_table(windows, solvers=("daqp", "osqp", "cvxpy"), header=False)
+        breakdown(profiles)
+        optimality(commute, args.baseline)
+        angles_run(commute[:args.angle_steps + 1])
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ gap, speed and acceleration bounds at k = 1..N as rows. The problem is condensed
 states are affine in u through the model's prediction matrices.
 
 When the PV brakes harder than the AV can follow, the state rows can be jointly infeasible;
-the controller then re-solves with those rows soft (the first rung of the fallback ladder,
+the controller then re-solves with those rows as an exact l1 penalty (``piece_qp.SoftBounds``,
+weight ``AVParams.soft_bound_weight``; the first rung of the fallback ladder,
 ``fallback="soft-bounds"``).
 """
 
@@ -22,6 +23,7 @@ import numpy as np
 from . import qp
 from .model import LongitudinalModel
 from .params import AVParams
+from .piece_qp import DaqpPieceQP, PieceCost
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,7 @@ class AVPlan:
     predicted human inputs and an independent re-solve of the human's QP (NaN if not certified).
     ``fallback`` is "" when the primary method succeeded, else the rung of the ladder used.
     ``certificate`` is the independent re-solve (a HumanPlan) when there is one.
+    ``rejected_walks``: piece walks of this step whose prediction its certificate rejected.
     """
 
     u_av: np.ndarray
@@ -46,6 +49,7 @@ class AVPlan:
     fallback: str = ""
     cost: float = float("nan")
     certificate: object | None = None
+    rejected_walks: int = 0
 
 
 @dataclass(frozen=True)
@@ -180,26 +184,6 @@ def speed_cap(params: AVParams, pv_speed: np.ndarray) -> float:
     return params.v_max_mps if params.v_max_mps is not None else float(np.max(pv_speed))
 
 
-def solve_av_qp(avqp: AVQP, h: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                extra_rows: np.ndarray | None = None, extra_lo: np.ndarray | None = None,
-                extra_hi: np.ndarray | None = None) -> tuple[qp.QPResult, bool]:
-    """Solve an AV QP (egoistic or a bilevel piece) with hard state rows, and if infeasible
-    with the state rows soft. ``extra_rows`` stay hard. Returns (result, softened)."""
-    g = avqp.G
-    if extra_rows is not None and extra_lo is not None and extra_hi is not None:
-        g = np.vstack([g, extra_rows])
-        lo = np.concatenate([lo, extra_lo])
-        hi = np.concatenate([hi, extra_hi])
-    rows = avqp.rows
-    n = avqp.model.horizon
-    res = qp.solve_dense(h, q, g, lo, hi, n_simple=n)
-    if res.ok:
-        return res, False
-    soft = np.zeros(g.shape[0], dtype=bool)
-    soft[rows.in_g(rows.states)] = True
-    return qp.solve_dense(h, q, g, lo, hi, n_simple=n, soft_rows=soft), True
-
-
 class EgoisticController:
     """The egoistic AV (phi = 0, no human term): the CTH MPC of eq. 8-9 under eq. 20."""
 
@@ -208,12 +192,25 @@ class EgoisticController:
         self.model = model if model is not None else LongitudinalModel()
         self.params = params if params is not None else AVParams()
         self.qp = AVQP(self.model, self.params, speed_cap(self.params, np.array([v_max_mps])))
+        self.solver = DaqpPieceQP(self.qp.G, self.model.horizon, self.params.soft_bound_weight)
+        self._no_rows = np.zeros((0, self.model.horizon))
+
+    def solve_qp(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray
+                 ) -> tuple[qp.QPResult, bool]:
+        """The egoistic QP by DAQP with hard state rows, and if infeasible with the state rows
+        as the exact l1 penalty of ``piece_qp.SoftBounds`` (weight
+        ``AVParams.soft_bound_weight``). Returns (result, softened)."""
+        cost = PieceCost(h=self.qp.H, q=q, w=self._no_rows)
+        res = self.solver.solve(cost, lo, hi, self._no_rows, np.zeros(0), np.zeros(0))
+        if res.ok:
+            return res, False
+        return self.solver.solve_soft(cost, lo, hi), True
 
     def solve_inputs(self, av_state: np.ndarray, pv_speed: np.ndarray
                      ) -> tuple[np.ndarray, str, int, bool]:
         """The egoistic inputs (N,), solver status, iterations, and whether bounds were softened."""
         q, lo, hi = self.qp.vectors(av_state, pv_speed)
-        res, softened = solve_av_qp(self.qp, self.qp.H, q, lo, hi)
+        res, softened = self.solve_qp(q, lo, hi)
         return res.x.copy(), res.status, res.iterations, softened
 
     def plan(self, av_state: np.ndarray, human_state: np.ndarray | None = None,

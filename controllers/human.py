@@ -13,6 +13,7 @@ backend (fast) and a cvxpy backend built once with Parameters (DPP).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -186,7 +187,7 @@ Backend = Literal["daqp", "osqp", "cvxpy"]
 # about 1e-9 m/s^2 here; the solution is then polished exactly (curvature 0) on DAQP's active
 # set when that set passes the feasibility checks. If DAQP fails at this curvature (it can on
 # degenerate standstill steps), it is retried at SLACK_CURVATURE_RETRY.
-SLACK_CURVATURE = 1e-10
+SLACK_CURVATURE = 1e-6
 SLACK_CURVATURE_RETRY = 1e-6
 SOFT_GAP_WEIGHT = 1e4
 # DAQP's primal tolerance for the human QP. Its default (1e-6 m) is too loose here: with the gap
@@ -203,7 +204,9 @@ class HumanPlanner:
     plan). ``backend="daqp"`` (default) solves the condensed QP with the dual active-set solver
     DAQP (exact, and fast on the degenerate standstill steps where ADMM's tail is long);
     ``"osqp"`` drives OSQP directly (Clarabel when OSQP hits its iteration cap); ``"cvxpy"``
-    solves the same problem through cvxpy Parameters (DPP) with OSQP.
+    solves the same problem through cvxpy Parameters (DPP) with OSQP. Both OSQP paths return
+    duals (OSQP's sign convention) and are polished exactly on their active set, so every
+    backend's certificate is an exact best response with its active pattern.
     """
 
     def __init__(self, params: HumanParams, model: LongitudinalModel | None = None,
@@ -221,10 +224,19 @@ class HumanPlanner:
         self._h_retry = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE_RETRY)])
         self._solver: qp.QPSolver | None = None
         if backend == "osqp":
-            self._solver = qp.QPSolver(self.qp.P, self.qp.A, q0, lo0, hi0)
+            # tight tolerances so the exact polish finds the active set (the certificate)
+            self._solver = qp.QPSolver(self.qp.P, self.qp.A, q0, lo0, hi0, max_iter=20000,
+                                       eps_abs=1e-8, eps_rel=1e-8)
         self._cvx_problem: cp.Problem | None = None
+        self._cvx_cold = False
         if backend == "cvxpy":
             self._build_cvxpy()
+
+    def reset(self) -> None:
+        """Forget the OSQP / cvxpy warm start (DAQP keeps nothing between solves)."""
+        if self._solver is not None:
+            self._solver.reset()
+        self._cvx_cold = True
 
     def _build_cvxpy(self) -> None:
         n = self.model.horizon
@@ -249,9 +261,15 @@ class HumanPlanner:
         soft = np.zeros(rows.count, dtype=bool)
         soft[rows.gap] = True
         res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, soft_rows=soft)
-        return res.x, ("solved-soft" if res.ok else res.status), res.iterations
+        ok = res.ok or res.status == qp.SOFT_OPTIMAL
+        return res.x, ("solved-soft" if ok else res.status), res.iterations
 
-    def plan(self, human_state: np.ndarray, lead_speed: np.ndarray) -> HumanPlan:
+    def plan(self, human_state: np.ndarray, lead_speed: np.ndarray,
+             active_guess: np.ndarray | None = None) -> HumanPlan:
+        """The best response to lead_speed = v_AV[0..N]. ``active_guess`` (DAQP backend only;
+        per row of ``HumanRows``: -1 lower, +1 upper, 0 inactive) starts DAQP's working set
+        there; DAQP still iterates to its own certified optimum, and a failed warm solve is
+        repeated cold."""
         x0 = np.asarray(human_state, dtype=float).reshape(3)
         n = self.model.horizon
         lead = np.asarray(lead_speed, dtype=float)
@@ -264,8 +282,14 @@ class HumanPlanner:
         if self.backend != "cvxpy":
             if self._solver is not None:
                 res, _ = self._solver.solve(q, lo, hi)
+                if res.ok:      # exact on OSQP's active set (as the DAQP path below)
+                    res = qp.polish(self.qp.P, q, self.qp.A, lo, hi, res) or res
             else:
-                res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL)
+                res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
+                                     active=active_guess)
+                if not res.ok and active_guess is not None:
+                    res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi,
+                                         primal_tol=PRIMAL_TOL)
                 if not res.ok:
                     res = qp.solve_dense(self._h_retry, q, self._a_dense, lo, hi,
                                          primal_tol=PRIMAL_TOL)
@@ -282,14 +306,27 @@ class HumanPlanner:
             self._q_par.value = q
             self._lo_par.value = lo
             self._hi_par.value = np.concatenate([np.zeros(n), hi[self.qp.rows.speed]])
-            self._cvx_problem.solve(solver=cp.OSQP, warm_start=True, eps_abs=1e-7,
-                                    eps_rel=1e-7, polishing=True, max_iter=20000)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "may be inaccurate": polished
+                self._cvx_problem.solve(solver=cp.OSQP, warm_start=not self._cvx_cold,
+                                        eps_abs=1e-7, eps_rel=1e-7, polishing=True,
+                                        max_iter=20000)
+            self._cvx_cold = False
             status = str(self._cvx_problem.status)
             status = "solved" if status == "optimal" else status
             z = np.asarray(self._z.value, dtype=float) if self._z.value is not None else \
                 np.full(2 * n, np.nan)
             y = np.full(self.qp.rows.count, np.nan)
             iters = int(self._cvx_problem.solver_stats.num_iters or 0)
+            lower, upper = self._cvx_problem.constraints
+            if self._z.value is not None and lower.dual_value is not None:
+                # OSQP's sign convention (y < 0 on an active lower bound), then exact polish
+                y = -np.asarray(lower.dual_value, dtype=float)
+                y[self.qp.rows.speed] += np.asarray(upper.dual_value, dtype=float)
+                guess = qp.QPResult(x=z, y=y, status=status, iterations=iters, polished=False)
+                pol = qp.polish(self.qp.P, q, self.qp.A, lo, hi, guess)
+                if pol is not None:     # exact (primal and dual feasible): solved
+                    z, y, status = pol.x, pol.y, "solved"
         elapsed = time.perf_counter() - t0
         u = z[self.qp.rows.z_u]
         states = self.model.predict(x0, u, lead[:n])

@@ -282,7 +282,12 @@ class BestResponsePieces:
 
     def region(self, maps: PieceMaps, at: HumanInstant) -> Region:
         """The region of the piece ``maps``: its inactive rows feasible and its eliminated
-        multipliers of the right sign, each row with the pattern change across either end."""
+        multipliers of the right sign, each row with the pattern change across either end.
+
+        Three rows per k (3N, a fixed layout): the |.| row (r_rd >= 0 or <= 0 on a single
+        active slack row; -w_rd <= mu <= w_rd when both are active), the gap row (d_H >= d_s
+        when inactive; mu <= 0 when active) and the speed row (v_min <= v_H <= v_max when
+        inactive, two-sided; the multiplier's sign when active)."""
         rows = self.rows
         n = rows.horizon
         pattern = maps.pattern
@@ -290,60 +295,56 @@ class BestResponsePieces:
         gap = pattern.gap_active
         vs = pattern.speed_side
         v_act = vs != INACTIVE
-        ks = np.arange(n)
-        inf = np.inf
-        parts: list[tuple[np.ndarray, ...]] = []
-
-        def add(r: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-                on_lower: tuple[np.ndarray, int], on_upper: tuple[np.ndarray, int]) -> None:
-            """Region rows r with bounds [lo, hi]; ``on_lower``/``on_upper``: (human rows,
-            their new value) when that end binds."""
-            if r.shape[0]:
-                m = r.shape[0]
-                parts.append((r, lo, hi, on_lower[0], np.full(m, on_lower[1]), on_upper[0],
-                              np.full(m, on_upper[1])))
-
-        # |.| residual r = R3 x + c3 at single-active k: s = r needs r >= 0, s = -r needs r <= 0
-        r0 = self._r3 @ maps.x0 + at.lo[rows.slack_up]
-        r_u = self._r3 @ maps.X + self._jc3_u
         up1 = pattern.slack_up & ~bi
-        dn1 = pattern.slack_dn & ~bi
+        inf = np.inf
+        ks = np.arange(n)
         k_up, k_dn = rows.slack_up.start + ks, rows.slack_dn.start + ks
-        # binding r >= 0 on row k's piece: row N+k joins (biactive); and symmetrically
-        add(r_u[up1], -r0[up1], np.full(int(up1.sum()), inf),
-            (k_dn[up1], AT_LOWER), (k_dn[up1], INACTIVE))
-        add(r_u[dn1], np.full(int(dn1.sum()), -inf), -r0[dn1],
-            (k_up[dn1], INACTIVE), (k_up[dn1], AT_LOWER))
-        # eliminated multipliers, in the order of PieceMaps (biactive, gap, speed)
+        k_gap, k_v = rows.gap.start + ks, rows.speed.start + ks
         nb, ng = int(bi.sum()), int(gap.sum())
+        # the eliminated multipliers (order of PieceMaps: biactive, gap, speed) spread over k
+        mu_u = np.zeros((3, n, n))
+        mu_0 = np.zeros((3, n))
+        for j, (mask, start) in enumerate(((bi, 0), (gap, nb), (v_act, nb + ng))):
+            cnt = int(mask.sum())
+            mu_u[j, mask] = maps.M[start:start + cnt]
+            mu_0[j, mask] = maps.mu0[start:start + cnt]
+        r = np.empty((3 * n, n))
+        lo = np.empty(3 * n)
+        hi = np.empty(3 * n)
+        lower_row = np.empty(3 * n, dtype=int)
+        lower_to = np.empty(3 * n, dtype=int)
+        upper_row = np.empty(3 * n, dtype=int)
+        upper_to = np.empty(3 * n, dtype=int)
+        a_, b_, c_ = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)
+        # |.| residual r = R3 x + c3: s = r needs r >= 0 (binding: row N+k joins), s = -r
+        # needs r <= 0 (binding: row k joins); biactive mu = -w_rd drops row k, w_rd row N+k
+        r0 = self._r3 @ maps.x0 + at.lo[rows.slack_up]
         w = self._w_rd
-        # biactive: -w_rd <= mu <= w_rd; mu = -w_rd drops row k, mu = w_rd drops row N+k
-        add(maps.M[:nb], -w - maps.mu0[:nb], w - maps.mu0[:nb],
-            (k_up[bi], INACTIVE), (k_dn[bi], INACTIVE))
+        r[a_] = np.where(bi[:, None], mu_u[0], self._r3 @ maps.X + self._jc3_u)
+        lo[a_] = np.where(bi, -w - mu_0[0], np.where(up1, -r0, -inf))
+        hi[a_] = np.where(bi, w - mu_0[0], np.where(up1, inf, -r0))
+        lower_row[a_] = np.where(bi, k_up, np.where(up1, k_dn, k_up))
+        lower_to[a_] = np.where(bi | ~up1, INACTIVE, AT_LOWER)
+        upper_row[a_] = np.where(bi, k_dn, np.where(up1, k_dn, k_up))
+        upper_to[a_] = np.where(bi | up1, INACTIVE, AT_LOWER)
         # gap: inactive d_H >= d_s (binding: joins); active mu <= 0 (binding: leaves)
-        k_gap = rows.gap.start + ks
-        gi = ~gap
-        d0 = self._gd_h[gi] @ maps.x0 - at.lo[rows.gap][gi]
-        d_u = self._gd_h[gi] @ maps.X - self._jgap_u[gi]
-        add(d_u, -d0, np.full(d0.shape[0], inf), (k_gap[gi], AT_LOWER), (k_gap[gi], INACTIVE))
-        add(maps.M[nb:nb + ng], np.full(ng, -inf), -maps.mu0[nb:nb + ng],
-            (k_gap[gap], INACTIVE), (k_gap[gap], INACTIVE))
-        # speed: inactive v_min <= v <= v_max; active lower mu <= 0, active upper mu >= 0
-        k_v = rows.speed.start + ks
-        vi = ~v_act
-        v0 = self._gvh[vi] @ maps.x0
-        v_u = self._gvh[vi] @ maps.X
-        add(v_u - self._jvlo_u[vi], at.lo[rows.speed][vi] - v0, np.full(v0.shape[0], inf),
-            (k_v[vi], AT_LOWER), (k_v[vi], INACTIVE))
-        add(v_u - self._jvhi_u[vi], np.full(v0.shape[0], -inf), at.hi[rows.speed][vi] - v0,
-            (k_v[vi], INACTIVE), (k_v[vi], AT_UPPER))
-        mv = maps.M[nb + ng:]
-        mv0 = maps.mu0[nb + ng:]
-        upper = vs[v_act] == AT_UPPER
-        add(mv, np.where(upper, -mv0, -inf), np.where(upper, inf, -mv0),
-            (k_v[v_act], INACTIVE), (k_v[v_act], INACTIVE))
-        r, lo, hi, lower_row, lower_to, upper_row, upper_to = (
-            np.concatenate([p[j] for p in parts]) for j in range(7))
-        norm = np.maximum(np.linalg.norm(r, axis=1), 1e-300)
+        d0 = self._gd_h @ maps.x0 - at.lo[rows.gap]
+        r[b_] = np.where(gap[:, None], mu_u[1], self._gd_h @ maps.X - self._jgap_u)
+        lo[b_] = np.where(gap, -inf, -d0)
+        hi[b_] = np.where(gap, -mu_0[1], inf)
+        lower_row[b_] = upper_row[b_] = k_gap
+        lower_to[b_] = np.where(gap, INACTIVE, AT_LOWER)
+        upper_to[b_] = INACTIVE
+        # speed: inactive v_min <= v <= v_max (binding: that side joins); active lower
+        # mu <= 0, active upper mu >= 0 (binding: leaves)
+        v0 = self._gvh @ maps.x0
+        upper = vs == AT_UPPER
+        r[c_] = np.where(v_act[:, None], mu_u[2], self._gvh @ maps.X - self._jvlo_u)
+        lo[c_] = np.where(v_act, np.where(upper, -mu_0[2], -inf), at.lo[rows.speed] - v0)
+        hi[c_] = np.where(v_act, np.where(upper, inf, -mu_0[2]), at.hi[rows.speed] - v0)
+        lower_row[c_] = upper_row[c_] = k_v
+        lower_to[c_] = np.where(v_act, INACTIVE, AT_LOWER)
+        upper_to[c_] = np.where(v_act, INACTIVE, AT_UPPER)
+        norm = np.maximum(np.sqrt(np.einsum("ij,ij->i", r, r)), 1e-300)
         return Region(R=r / norm[:, None], lo=lo / norm, hi=hi / norm, lower_row=lower_row,
                       lower_to=lower_to, upper_row=upper_row, upper_to=upper_to)

@@ -128,6 +128,10 @@ class QPSolver:
         self._osqp = make_solver(p, q, a, lo, hi, max_iter=max_iter, **settings)
         self.fallbacks = 0
 
+    def reset(self) -> None:
+        """Forget OSQP's warm start."""
+        self._osqp.warm_start(x=np.zeros(self.P.shape[0]), y=np.zeros(self.A.shape[0]))
+
     def solve(self, q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[QPResult, str]:
         """Returns the result and the solver that produced it ("osqp" or "clarabel")."""
         self._osqp.update(q=q, l=lo, u=hi)
@@ -142,12 +146,15 @@ class QPSolver:
 
 
 DAQP_INF = 1e30
+SENSE_ACTIVE = 1
+SENSE_LOWER = 2
 SENSE_SOFT = 8
+SOFT_OPTIMAL = "soft-optimal"
 
 
 def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                 n_simple: int = 0, soft_rows: np.ndarray | None = None,
-                primal_tol: float = 1e-6) -> QPResult:
+                primal_tol: float = 1e-6, active: np.ndarray | None = None) -> QPResult:
     """min 1/2 x'Hx + f'x s.t. lo <= [x[:n_simple]; A x] <= hi by DAQP (dual active set).
 
     H must be positive definite. The first ``n_simple`` entries of lo/hi are simple bounds on
@@ -155,6 +162,8 @@ def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
     rows that DAQP may violate when the hard problem is infeasible. The dual y follows OSQP's
     convention over [simple bounds; rows]: y > 0 on an active upper bound. ``primal_tol`` is
     DAQP's primal feasibility tolerance (its default 1e-6; the bilevel pieces need tighter).
+    ``active`` (int over [simple bounds; rows]: -1 lower, +1 upper, 0 free) is DAQP's starting
+    working set (a warm start: it changes the path, not the optimum DAQP certifies).
     """
     import daqp
 
@@ -163,12 +172,17 @@ def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
     sense = np.zeros(lo_.shape[0], dtype=np.int32)
     if soft_rows is not None:
         sense[n_simple:][soft_rows] = SENSE_SOFT
+    if active is not None:
+        sense[active < 0] |= SENSE_ACTIVE | SENSE_LOWER
+        sense[active > 0] |= SENSE_ACTIVE
     # DAQP wants C-contiguous, writable buffers; np.require copies only when needed
     req: list[Literal["C", "W"]] = ["C", "W"]
     x, _, flag, info = daqp.solve(
         np.require(h, float, req), np.require(f, float, req), np.require(a, float, req),
         hi_, lo_, sense, eps_prox=0.0, primal_tol=primal_tol)
-    status = "solved" if flag in (1, 2) else ("infeasible" if flag == -1 else f"daqp-{flag}")
+    # exitflag 2 is DAQP's "soft optimal": optimal only with some soft rows violated, so it is
+    # not "solved" (a caller that asked for soft rows accepts SOFT_OPTIMAL explicitly)
+    status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
     return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
                     status=status, iterations=int(info["iterations"]), polished=False)
 
@@ -191,19 +205,23 @@ def polish(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.n
     """Re-solve exactly on the active set of an approximate solution and keep the result only
     if it is primal and dual feasible; None otherwise. Two guesses of the active set are
     tried: the rows with nonzero duals, then the rows the primal touches (within 1e-7)."""
+    if not (np.all(np.isfinite(guess.x)) and np.all(np.isfinite(guess.y))):
+        return None
     ax = a @ guess.x
-    near = 1e-7 * (1.0 + np.abs(ax))
-    candidates = [(guess.y > 0, guess.y < 0),
-                  (np.isfinite(hi) & (hi - ax <= near), np.isfinite(lo) & (ax - lo <= near))]
-    for upper, lower in candidates:
-        lower = lower & ~upper
-        out = _polish_on(p, q, a, lo, hi, upper, lower, tol, guess.iterations)
-        if out is not None:
-            return out
+    # exact duals and a primal 1e-7 from its bounds first; then looser guesses of the active
+    # set, for an inaccurate ADMM answer (each is kept only if primal and dual feasible)
+    for eps, thr in ((1e-7, 0.0), (1e-6, 1e-6), (1e-5, 1e-5), (1e-4, 1e-4)):
+        near = eps * (1.0 + np.abs(ax))
+        for upper, lower in ((guess.y > thr, guess.y < -thr),
+                             (np.isfinite(hi) & (hi - ax <= near),
+                              np.isfinite(lo) & (ax - lo <= near))):
+            out = polish_on(p, q, a, lo, hi, upper, lower & ~upper, tol, guess.iterations)
+            if out is not None:
+                return out
     return None
 
 
-def _polish_on(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+def polish_on(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
                upper: np.ndarray, lower: np.ndarray, tol: float, iterations: int
                ) -> QPResult | None:
     active = upper | lower
@@ -212,6 +230,8 @@ def _polish_on(p: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: 
         x, y_w = equality_kkt(p, q, a[active], b)
     except np.linalg.LinAlgError:
         return None
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y_w))):
+        return None     # a singular active set can give NaN without a LinAlgError
     y = np.zeros(a.shape[0])
     y[active] = y_w
     ax = a @ x

@@ -8,128 +8,83 @@ human QP, on which the human's solution is affine in the AV's inputs u, valid in
 affine inequalities in u):
 
 * In a piece the bilevel problem is a small QP in u (N variables): the AV's cost with v_H(u)
-  substituted, the AV's bounds, and the region rows. It is solved with DAQP.
+  substituted, the AV's bounds, and the region rows (3N, pieces.Region). It is solved by the
+  selected backend, ``solver="daqp" | "osqp" | "cvxpy"`` (piece_qp.py).
 * Per control step (``plan``): first a fixed point over patterns (piece QP with the AV's bounds
   only, then an independent re-solve of the human's QP for that plan; stop when the piece's
   prediction equals it, which certifies the plan as the piece optimum inside its piece). At a
-  kink of the best response the fixed point does not settle; then a region-constrained walk:
-  binding inactive rows join W, binding multiplier-sign rows leave it, and since the old
-  optimum lies on the common boundary the cost never rises. The walk runs
-  ``max_piece_iterations`` piece QPs per step (default 1) and the next step continues it from
-  the shifted pattern (real-time iteration); later pieces changed the cost by 7.5e-5 (median)
-  relative on the commute.
+  kink of the best response the fixed point does not settle; then a region-constrained walk
+  (``_solve_from``) runs to a local optimum within the step: binding inactive rows join W,
+  binding multiplier-sign rows leave it, and since the old optimum lies on the common
+  boundary the cost never rises; where crossing all binding rows does not descend, the
+  single-row neighbours are tried (ADJACENT_TRIES). It stops at a piece optimum interior to
+  its region, or where no tried neighbour lowers the cost by more than DESCENT_TOL
+  (relative), or at MAX_PIECE_ITERATIONS (a safeguard; the next step resumes from there).
 * The warm start a step hands the next is one record (``WarmStart``): the shifted pattern,
   whether it came from the walk (then the next step walks first), and the applied plan.
-* Every plan is certified by an independent re-solve of the human's QP (HumanPlanner: DAQP
-  with an exact polish) for the chosen AV plan; br_error is the inf-norm difference of the
-  human inputs, and the re-solve is returned as ``plan.certificate`` (the loop uses it as HV0's
-  response). A walk result whose prediction fails that check is rejected. Fallback ladder
-  (never an exception): AV bounds softened -> best certified iterate -> previous plan shifted
-  -> egoistic plan.
+* Two starts: the warm one (shifted previous pattern) can settle in a worse local optimum
+  than the egoistic plan's piece (commute: up to 0.7% above nested SLSQP from the egoistic
+  plan). A cheap screen (``_egoistic_may_win``: the egoistic plan's certified cost, or its
+  piece optimum's cost where that optimum lies inside its region) decides whether the search
+  also runs from the egoistic plan; the cheaper certified plan is kept.
+* Every plan is certified by an independent re-solve of the human's full QP (HumanPlanner with
+  the same backend; DAQP starts from the predicting piece's working set, a warm start that
+  changes its path, not the optimum it certifies, then an exact polish) for the chosen AV
+  plan; br_error is the inf-norm difference of the human inputs, and the re-solve is returned
+  as ``plan.certificate`` (the loop uses it as HV0's response). A walk result whose
+  prediction fails that check is rejected (counted: ``plan.rejected_walks``,
+  ``rejected_walks``). Fallback ladder (never an exception): AV bounds as an exact l1 penalty
+  (weight AVParams.soft_bound_weight) -> best certified iterate -> previous plan shifted ->
+  egoistic plan.
+* BLAS threads: ``plan`` limits BLAS to one thread (threadpoolctl, about 3 us per call), so a
+  direct caller gets the timings of the closed-loop runs.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
+from threadpoolctl import ThreadpoolController
 
 from . import qp
 from .av import AVQP, AVInstant, AVPlan, EgoisticController, speed_cap
+from .bilevel import Candidate, Iterate, PieceSolution, WarmStart, bilevel_objective
 from .human import HumanPlan, HumanPlanner, HumanQP
 from .model import LongitudinalModel, shift_inputs
 from .params import AVParams, HumanParams, HumanWeights
-from .pieces import BestResponsePieces, HumanInstant, Pattern, PieceMaps, Region
+from .piece_qp import PieceCost, Solver, make_piece_solver
+from .pieces import BestResponsePieces, HumanInstant, Pattern, Region
 
-# Piece QPs per control step in the region-constrained walk. Measured over 1000 commute steps
-# at phi = pi/4 (walk run to convergence, up to 10 pieces): the pieces after the first lower
-# the bilevel cost by 7.5e-5 (median) and 2.2e-3 (max) relative, so a step stops early and
-# the next step continues the walk from where this one ended (its pattern is the warm start),
-# in the spirit of real-time iteration schemes. Pass a larger value for the full walk.
-MAX_PIECE_ITERATIONS = 1
+__all__ = ["MAX_PIECE_ITERATIONS", "StackelbergController", "bilevel_objective"]
+
+# Cap on the piece QPs of one step's walk (a safeguard: the walk stops earlier, at a piece
+# whose optimum is interior to its region or where no adjacent piece descends; bench/
+# controller.py reports how many a step takes).
+MAX_PIECE_ITERATIONS = 30
+ADJACENT_TRIES = 1   # single-row crossings tried when crossing all binding rows does not descend
 FIXED_POINT_ITERATIONS = 3
 CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the re-solved best response
 WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
 BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
-REGION_PRIMAL_TOL = 1e-10  # DAQP primal tolerance on the (unit-norm) region rows
-DESCENT_TOL = 1e-9   # relative: a next piece must lower the cost by more to be taken
-
-
-def bilevel_objective(svo: float, tracking_cost: float, v_human: np.ndarray,
-                      speed_limit_mps: float) -> float:
-    """The AV's cost, eq. 7: cos(phi) C_e + sin(phi) C_c with C_c = sum (v_L - v_H[k])^2 over
-    the human's speeds v_H[1..N], given C_e (``AVQP.tracking_cost``)."""
-    c_c = float(np.sum((speed_limit_mps - v_human) ** 2))
-    return float(np.cos(svo) * tracking_cost + np.sin(svo) * c_c)
-
-
-@dataclass(frozen=True)
-class WarmStart:
-    """What one control step hands the next. ``pattern``: where the next step starts (already
-    shifted), None to start from the egoistic plan's best response. ``on_kink``: the last
-    solved step ended in the walk (its optimum on a kink of the best response), so the next
-    step walks instead of running the fixed point; a fallback step keeps it. ``previous_u``:
-    the last applied plan (the previous-shifted rung)."""
-
-    pattern: Pattern | None = None
-    on_kink: bool = False
-    previous_u: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class PieceSolution:
-    """The walk's result: the best piece optimum u, its pattern and maps, its bilevel cost, the
-    piece QPs solved, whether the AV bounds were softened, and (when the cap stopped the walk)
-    the pattern it would have visited next."""
-
-    u: np.ndarray
-    pattern: Pattern
-    maps: PieceMaps
-    cost: float
-    iterations: int
-    softened: bool
-    next_piece: Pattern | None = None
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """A plan whose human response a piece predicts, with its certificate (the independent
-    re-solve), and where the next step resumes: ``resume`` (before the shift) and whether that
-    is a walk (``on_kink``). ``best_iterate``: the plan is the fixed point's best iterate."""
-
-    u: np.ndarray
-    predicted_u_human: np.ndarray
-    av_states: np.ndarray
-    certificate: HumanPlan
-    softened: bool
-    resume: Pattern
-    on_kink: bool
-    best_iterate: bool = False
-
-    @property
-    def fallback(self) -> str:
-        return "best-iterate" if self.best_iterate else ("soft-bounds" if self.softened else "")
-
-
-@dataclass(frozen=True)
-class Iterate:
-    """A plan with its certified best response and its bilevel cost at that response."""
-
-    cost: float
-    u: np.ndarray
-    av_states: np.ndarray
-    certificate: HumanPlan
-    softened: bool
+DESCENT_TOL = 1e-6   # relative: a next piece must lower the cost by more to be taken
+_BLAS = ThreadpoolController()
 
 
 class StackelbergController:
-    """Bilevel Stackelberg MPC of the socially compatible AV (public API, DESIGN.md)."""
+    """Bilevel Stackelberg MPC of the socially compatible AV (public API, DESIGN.md).
+
+    ``solver``: "daqp" (default), "osqp" or "cvxpy" for the piece QPs and the certificate
+    (piece_qp.py, HumanPlanner's backend). ``limit_blas_threads``: plan() runs with one BLAS
+    thread (threadpoolctl), as the closed-loop runs do; the matrices are 30-120 wide, where
+    OpenBLAS threads only add wake-up latency (TOOLS.md: p99 24 ms -> 6.3 ms)."""
 
     def __init__(self, weights: HumanWeights, svo: float, tau_h: float, speed_limit: float,
                  av_params: AVParams | None = None, model: LongitudinalModel | None = None,
-                 standstill_gap_m: float = 5.0, certify: bool = True,
-                 max_piece_iterations: int = MAX_PIECE_ITERATIONS) -> None:
+                 standstill_gap_m: float = 5.0, solver: Solver = "daqp",
+                 max_piece_iterations: int = MAX_PIECE_ITERATIONS,
+                 limit_blas_threads: bool = True) -> None:
         if max_piece_iterations < 1:
             raise ValueError("max_piece_iterations must be at least 1")
         self.max_piece_iterations = int(max_piece_iterations)
@@ -141,22 +96,34 @@ class StackelbergController:
         self.human_params = HumanParams(weights=weights, tau_h_s=tau_h,
                                         standstill_gap_m=standstill_gap_m,
                                         speed_limit_mps=speed_limit)
-        self.certify = certify
         self.egoistic = EgoisticController(self.params, self.model,
                                            v_max_mps=speed_cap(self.params,
                                                                np.array([speed_limit])))
         self.avqp: AVQP = self.egoistic.qp
-        self.human = HumanPlanner(self.human_params, self.model)
+        self.solver: Solver = solver
+        n = self.model.horizon
+        self._qp = make_piece_solver(solver, self.avqp.G, n, self.params.soft_bound_weight)
+        self.human = HumanPlanner(self.human_params, self.model, backend=solver)
         self.hqp: HumanQP = self.human.qp
         self.pieces = BestResponsePieces(self.hqp, self.model)
+        self.limit_blas_threads = bool(limit_blas_threads)
+        # W'W = H/2 factors (cvxpy backend): H = L L', egoistic W = [L'/sqrt(2); 0]
+        lt = np.linalg.cholesky(self.avqp.H).T
+        self._w_ego = np.vstack([lt / np.sqrt(2.0), np.zeros((n, n))])
+        self._w_c = np.sqrt(np.cos(self.svo) / 2.0) * lt
+        self._no_region = Region.empty(n)
         self._warm = WarmStart()
         self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
+        self.plans = 0              # plans since construction or reset()
 
     def reset(self) -> None:
-        """Forget the warm start (pattern, kink flag, previous plan) and the rejected-walk
-        count: the controller then plans as a fresh one."""
+        """Forget the warm start (pattern, kink flag, previous plan, the OSQP / cvxpy solvers'
+        primal-dual warm starts) and the counters: the controller then plans as a fresh one."""
         self._warm = WarmStart()
         self.rejected_walks = 0
+        self.plans = 0
+        self._qp.reset()
+        self.human.reset()
 
     # ------------------------------------------------------------------ costs
     def bilevel_cost(self, av_x0: np.ndarray, pv_speed: np.ndarray, u_av: np.ndarray,
@@ -170,16 +137,17 @@ class StackelbergController:
         return bilevel_objective(self.svo, self.avqp.tracking_cost_from(av.ce, u), v_human,
                                  self.human_params.speed_limit_mps)
 
-    def _upper_cost(self, maps: PieceMaps, ce: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Hessian and linear term of cos(phi) C_e + sin(phi) C_c in u for this piece."""
+    def _upper_cost(self, maps_vh0: np.ndarray, maps_vh: np.ndarray, ce: np.ndarray
+                    ) -> PieceCost:
+        """cos(phi) C_e + sin(phi) C_c in u on a piece with v_H = vh0 + Vh u (eq. 7)."""
         c, s = np.cos(self.svo), np.sin(self.svo)
         h = c * self.avqp.H
         q = c * 2.0 * self.avqp.Re.T @ ce
         if s > 0:
-            resid0 = self.human_params.speed_limit_mps - maps.vh0
-            h = h + 2.0 * s * maps.Vh.T @ maps.Vh
-            q = q - 2.0 * s * maps.Vh.T @ resid0
-        return h, q
+            resid0 = self.human_params.speed_limit_mps - maps_vh0
+            h = h + 2.0 * s * maps_vh.T @ maps_vh
+            q = q - 2.0 * s * maps_vh.T @ resid0
+        return PieceCost(h=h, q=q, w=np.vstack([self._w_c, np.sqrt(s) * maps_vh]))
 
     # ------------------------------------------------------------------ pieces
     def _human_instant(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray
@@ -188,70 +156,76 @@ class StackelbergController:
         free_v = self.avqp.free_response(av_x0, pv)[:, 1]
         return self.pieces.instant(h_x0, np.concatenate([[av_x0[1]], free_v]))
 
-    def _solve_piece_qp(self, h: np.ndarray, q: np.ndarray, av: AVInstant, region: Region
+    def _solve_piece_qp(self, cost: PieceCost, av: AVInstant, region: Region
                         ) -> tuple[qp.QPResult, bool]:
-        """The piece QP: hard AV bounds; if infeasible, the AV's gap, acceleration and top
-        speed rows soft (v_AV >= 0 stays hard, so the human's lead never reverses)."""
-        n = self.model.horizon
-        rows = self.avqp.rows
-        g = np.vstack([self.avqp.G, region.R])
-        lo = np.concatenate([av.lo, region.lo])
-        hi = np.concatenate([av.hi, region.hi])
-        res = qp.solve_dense(h, q, g, lo, hi, n_simple=n, primal_tol=REGION_PRIMAL_TOL)
+        """The piece QP: hard AV bounds; if infeasible and without region rows, the AV's gap,
+        acceleration and top speed rows as an exact l1 penalty (piece_qp.SoftBounds)."""
+        res = self._qp.solve(cost, av.lo, av.hi, region.R, region.lo, region.hi)
         if res.ok or region.size:
             # with region rows, an empty intersection means this piece is of no use: the AV
             # does not give up its own bounds to stay in a piece of the human's response
             return res, False
-        # the soft speed rows keep their top only; a hard copy keeps v_AV >= 0
-        g2 = np.vstack([self.avqp.G, region.R, self.avqp.G[rows.in_g(rows.speed)]])
-        lo_top = av.lo.copy()
-        lo_top[rows.speed] = -np.inf
-        lo2 = np.concatenate([lo_top, region.lo, av.lo[rows.speed]])
-        hi2 = np.concatenate([hi, np.full(n, np.inf)])
-        soft = np.zeros(g2.shape[0], dtype=bool)
-        soft[rows.in_g(rows.states)] = True
-        res = qp.solve_dense(h, q, g2, lo2, hi2, n_simple=n, soft_rows=soft,
-                             primal_tol=REGION_PRIMAL_TOL)
+        return self._qp.solve_soft(cost, av.lo, av.hi), True
+
+    def _egoistic_inputs(self, av: AVInstant) -> np.ndarray:
+        """The egoistic plan (phi = 0) through the selected backend, DAQP if it fails."""
+        cost = PieceCost(h=self.avqp.H, q=av.q, w=self._w_ego)
+        res, _ = self._solve_piece_qp(cost, av, self._no_region)
         if res.ok:
-            return qp.QPResult(x=res.x, y=res.y[:n + g.shape[0]], status=res.status,
-                               iterations=res.iterations, polished=False), True
-        return res, True
+            return res.x.copy()
+        u, _, _, _ = self.egoistic.solve_inputs(av.x0, av.pv)
+        return u
 
     def _solve_from(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
                     ) -> PieceSolution | None:
-        """Walk pieces from ``pattern``, at most ``max_piece_iterations`` piece QPs; None if
-        the first piece has no QP solution."""
-        pattern = pattern.normalized()
+        """Walk pieces from ``pattern`` to a local optimum, at most ``max_piece_iterations``
+        piece QPs; None if the first piece has no QP solution.
+
+        Each piece QP is the bilevel problem restricted to the piece's region (AV bounds and
+        region rows). Its optimum on a region boundary (binding rows) is also a point of the
+        adjacent pieces, so their optima can only be lower: the walk crosses all binding rows
+        at once, and if that piece does not descend, each of the (up to ADJACENT_TRIES)
+        single binding rows in turn. It stops at an optimum interior to its piece or where no
+        tried adjacent piece descends: a local optimum of the bilevel cost."""
         best: PieceSolution | None = None
-        visited = {pattern.key()}
-        for it in range(1, self.max_piece_iterations + 1):
+        queue: list[Pattern] = [pattern.normalized()]
+        visited = {queue[0].key()}
+        it = 0
+        while queue and it < self.max_piece_iterations:
+            pattern = queue.pop(0)
             maps = self.pieces.piece(pattern, hum)
+            it += 1
             if maps is None:
-                return None if best is None else replace(best, iterations=it)
-            pattern = maps.pattern
+                continue
             region = self.pieces.region(maps, hum)
-            h, q = self._upper_cost(maps, av.ce)
-            res, soft = self._solve_piece_qp(h, q, av, region)
+            cost_qp = self._upper_cost(maps.vh0, maps.Vh, av.ce)
+            res, soft = self._solve_piece_qp(cost_qp, av, region)
             if not res.ok:
-                return None if best is None else replace(best, iterations=it)
+                continue
             cost = self._cost(av, res.x, maps.human_speeds(res.x))
             if best is not None and cost >= best.cost - DESCENT_TOL * (1.0 + abs(best.cost)):
-                # no descent across the boundary: the previous plan is a local optimum of the
-                # pieces around it (a kink of the best response)
-                return replace(best, iterations=it)
-            best = PieceSolution(u=res.x.copy(), pattern=pattern, maps=maps, cost=cost,
+                continue        # no descent across this boundary: try the next neighbour
+            best = PieceSolution(u=res.x.copy(), pattern=maps.pattern, maps=maps, cost=cost,
                                  iterations=it, softened=soft)
             lam = res.y[self.avqp.rows.extra]          # the region rows' multipliers
-            binding = np.abs(lam) > BIND_TOL * (1.0 + float(np.abs(q).max()))
+            binding = np.abs(lam) > BIND_TOL * (1.0 + float(np.abs(cost_qp.q).max()))
+            queue = []
             if not binding.any():
-                return best
-            pattern = region.crossed(pattern, lam, binding)
-            if pattern.key() in visited:
-                return best
-            visited.add(pattern.key())
-        assert best is not None
-        # stopped by the cap: the next step continues the walk from the next piece
-        return replace(best, iterations=self.max_piece_iterations, next_piece=pattern)
+                break           # interior to its piece: the piece optimum is a local optimum
+            nexts = [region.crossed(maps.pattern, lam, binding)]
+            idx = np.flatnonzero(binding)
+            if idx.size > 1:
+                for i in idx[np.argsort(-np.abs(lam[idx]))][:ADJACENT_TRIES]:
+                    one = np.zeros_like(binding)
+                    one[i] = True
+                    nexts.append(region.crossed(maps.pattern, lam, one))
+            for p in nexts:
+                if p.key() not in visited:
+                    visited.add(p.key())
+                    queue.append(p)
+        if best is None:
+            return None
+        return replace(best, iterations=it, next_piece=queue[0] if queue else None)
 
     def _walk(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
               ) -> tuple[Candidate | None, int]:
@@ -260,7 +234,7 @@ class StackelbergController:
         sol = self._solve_from(pattern, av, hum)
         if sol is None:
             return None, 1
-        av_states, br = self._certify(hum.x0, sol.u, av.x0, av.pv)
+        av_states, br = self._certify(hum.x0, sol.u, av.x0, av.pv, sol.pattern)
         if br.status not in ("solved", "solved-soft"):
             return None, sol.iterations
         pred = sol.maps.predict(sol.u)
@@ -275,11 +249,14 @@ class StackelbergController:
         return Candidate(u=sol.u, predicted_u_human=pred, av_states=av_states, certificate=br,
                          softened=sol.softened, resume=resume, on_kink=True), sol.iterations
 
-    def _certify(self, h_x0: np.ndarray, u: np.ndarray, av_x0: np.ndarray, pv: np.ndarray
-                 ) -> tuple[np.ndarray, HumanPlan]:
-        """The AV's states for inputs u and the independent best response to them."""
+    def _certify(self, h_x0: np.ndarray, u: np.ndarray, av_x0: np.ndarray, pv: np.ndarray,
+                 guess: Pattern | None = None) -> tuple[np.ndarray, HumanPlan]:
+        """The AV's states for inputs u and the independent best response to them (the
+        human's full QP by the selected backend; with DAQP, ``guess``, the predicting piece's
+        pattern, is only its starting working set)."""
         av_states = self.model.predict(av_x0, u, pv)
-        return av_states, self.human.plan(h_x0, av_states[:, 1])
+        return av_states, self.human.plan(h_x0, av_states[:, 1],
+                                          None if guess is None else guess.side)
 
     def _iterate(self, av: AVInstant, u: np.ndarray, av_states: np.ndarray, br: HumanPlan,
                  softened: bool) -> Iterate:
@@ -291,7 +268,6 @@ class StackelbergController:
                      best: Iterate | None) -> tuple[Candidate | None, Iterate | None, int]:
         """Step 1 of ``plan``: piece QP of W (AV bounds only), re-solve, next W; returns the
         converged candidate (or None), the best certified iterate and the piece QPs solved."""
-        no_region = Region.empty(self.model.horizon)
         iterations = 0
         for _ in range(FIXED_POINT_ITERATIONS):
             pattern = pattern.normalized()
@@ -299,8 +275,8 @@ class StackelbergController:
             if maps is None:
                 break
             pattern = maps.pattern
-            h, q = self._upper_cost(maps, av.ce)
-            res, soft = self._solve_piece_qp(h, q, av, no_region)
+            res, soft = self._solve_piece_qp(self._upper_cost(maps.vh0, maps.Vh, av.ce), av,
+                                             self._no_region)
             iterations += 1
             if not res.ok:
                 break
@@ -310,7 +286,7 @@ class StackelbergController:
                 # the cost): its best response is already known
                 av_states, br = best.av_states, best.certificate
             else:
-                av_states, br = self._certify(hum.x0, u, av.x0, av.pv)
+                av_states, br = self._certify(hum.x0, u, av.x0, av.pv, pattern)
             if br.status != "solved" or br.duals is None:
                 break
             pred = maps.predict(u)
@@ -324,52 +300,60 @@ class StackelbergController:
             pattern = self.pieces.pattern_of(br.duals)
         return None, best, iterations
 
-    def plan(self, av_state: np.ndarray, human_state: np.ndarray,
-             pv_speed: np.ndarray) -> AVPlan:
-        """One planning instant: the AV's inputs and the predicted human best response.
+    def _cand_cost(self, av: AVInstant, cand: Candidate) -> float:
+        """A candidate's bilevel cost at its certified best response (eq. 7)."""
+        return self._cost(av, cand.u, cand.certificate.states[1:, 1])
 
-        1. Fixed point over patterns: solve the piece QP of pattern W (AV bounds only), re-solve
-           the human's QP for the resulting plan (independently, HumanPlanner), and stop when
-           the piece's KKT prediction equals that best response (then the plan is the piece
-           optimum and lies inside the piece: a certified local solution). Otherwise take the
-           best response's pattern and repeat, at most FIXED_POINT_ITERATIONS times.
-        2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
-           from the pattern of the best certified iterate, which lies in its own piece by
-           construction, so the walk can only lower the bilevel cost.
-        3. Fallbacks: previous plan shifted, then the egoistic plan.
-        """
-        t0 = time.perf_counter()
-        n = self.model.horizon
-        av_x0 = np.asarray(av_state, dtype=float).reshape(3)
-        h_x0 = np.asarray(human_state, dtype=float).reshape(3)
-        pv = np.asarray(pv_speed, dtype=float)
-        if pv.shape[0] < n:
-            raise ValueError(f"pv_speed needs N = {n} values, got {pv.shape[0]}")
-        for name, value in (("av_state", av_x0), ("human_state", h_x0), ("pv_speed", pv)):
-            if not np.all(np.isfinite(value)):
-                raise ValueError(f"{name} must be finite, got {value!r}")
-        av, hum = self.avqp.instant(av_x0, pv), self._human_instant(av_x0, h_x0, pv)
-        warm = self._warm
-        pattern = warm.pattern
+    def _egoistic_may_win(self, av: AVInstant, hum: HumanInstant, cand: Candidate) -> bool:
+        """A cheap screen for the second start: the egoistic plan, or the optimum of its best
+        response's piece (AV bounds only; inside that piece's region, so its predicted cost is
+        the true one), is cheaper than ``cand``. Only a screen: the plan kept is chosen on
+        certified costs."""
+        u_ego = self._egoistic_inputs(av)
+        _, br = self._certify(hum.x0, u_ego, av.x0, av.pv, cand.resume)
+        if br.status != "solved" or br.duals is None:
+            return False
+        c_cand = self._cand_cost(av, cand)
+        bar = c_cand - DESCENT_TOL * (1.0 + abs(c_cand))
+        if self._cost(av, u_ego, br.states[1:, 1]) < bar:
+            return True
+        maps = self.pieces.piece(self.pieces.pattern_of(br.duals).normalized(), hum)
+        if maps is None:
+            return False
+        res, _ = self._solve_piece_qp(self._upper_cost(maps.vh0, maps.Vh, av.ce), av,
+                                      self._no_region)
+        if not res.ok or self._cost(av, res.x, maps.human_speeds(res.x)) >= bar:
+            return False
+        # the piece's cost is the true one only inside its region
+        region = self.pieces.region(maps, hum)
+        ru = region.R @ res.x
+        return bool(np.all(ru >= region.lo - 1e-9) and np.all(ru <= region.hi + 1e-9))
+
+    def _search(self, start: Pattern | None, on_kink: bool, av: AVInstant, hum: HumanInstant
+                ) -> tuple[Candidate | None, int]:
+        """Steps 1-2 of ``plan`` from one start: the pattern ``start`` (walk first when
+        ``on_kink``) or, for None, the egoistic plan's best response. Returns the candidate
+        (None: go down the fallback ladder) and the piece QPs solved."""
+        pattern = start
         iterations = 0
         best: Iterate | None = None
         cand: Candidate | None = None
-        if pattern is not None and warm.on_kink:
+        if pattern is not None and on_kink:
             # the last step's optimum sat on a kink of the best response: walk from its pattern
             cand, it_w = self._walk(pattern, av, hum)
             iterations += it_w
             if cand is None:
                 pattern = None
         if cand is None and pattern is None:
-            u_ego, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
-            av_states, br = self._certify(h_x0, u_ego, av_x0, pv)
+            u_ego = self._egoistic_inputs(av)
+            av_states, br = self._certify(hum.x0, u_ego, av.x0, av.pv)
             iterations += 1
             if br.status == "solved" and br.duals is not None:
                 pattern = self.pieces.pattern_of(br.duals)
                 best = self._iterate(av, u_ego, av_states, br, False)
         # In the kink regime (the last step's optimum was on a piece boundary) the fixed point
         # does not settle, so a failed warm walk restarts the walk, not the fixed point.
-        if cand is None and pattern is not None and not warm.on_kink:
+        if cand is None and pattern is not None and not on_kink:
             cand, best, it_f = self._fixed_point(pattern, av, hum, best)
             iterations += it_f
         if cand is None and best is not None:
@@ -387,6 +371,61 @@ class StackelbergController:
                                      av_states=best.av_states, certificate=best.certificate,
                                      softened=best.softened, resume=maps_b.pattern,
                                      on_kink=False, best_iterate=True)
+        return cand, iterations
+
+    def plan(self, av_state: np.ndarray, human_state: np.ndarray,
+             pv_speed: np.ndarray) -> AVPlan:
+        """One planning instant: the AV's inputs and the predicted human best response.
+
+        1. Fixed point over patterns: solve the piece QP of pattern W (AV bounds only), re-solve
+           the human's QP for the resulting plan (independently, HumanPlanner), and stop when
+           the piece's KKT prediction equals that best response (then the plan is the piece
+           optimum and lies inside the piece: a certified local solution). Otherwise take the
+           best response's pattern and repeat, at most FIXED_POINT_ITERATIONS times.
+        2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
+           from the pattern of the best certified iterate, which lies in its own piece by
+           construction, so the walk can only lower the bilevel cost.
+        Steps 1-2 run from two starts when there is a warm start, the shifted previous
+        pattern and the egoistic plan's best response, and the cheaper certified plan is
+        kept (``_search``).
+        3. Fallbacks: previous plan shifted, then the egoistic plan.
+
+        Raises ValueError unless av_state and human_state have shape (3,) and pv_speed (N,),
+        all finite.
+        """
+        t0 = time.perf_counter()
+        n = self.model.horizon
+        av_x0 = np.asarray(av_state, dtype=float)
+        h_x0 = np.asarray(human_state, dtype=float)
+        pv = np.asarray(pv_speed, dtype=float)
+        for name, value, shape in (("av_state", av_x0, (3,)), ("human_state", h_x0, (3,)),
+                                   ("pv_speed", pv, (n,))):
+            if value.shape != shape:
+                raise ValueError(f"{name} must have shape {shape} ([gap m, speed m/s, accel "
+                                 f"m/s^2] or the PV's N speeds), got {value.shape}")
+            if not np.all(np.isfinite(value)):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        if self.limit_blas_threads:
+            with _BLAS.limit(limits=1, user_api="blas"):
+                return self._plan(av_x0, h_x0, pv, t0)
+        return self._plan(av_x0, h_x0, pv, t0)
+
+    def _plan(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray, t0: float) -> AVPlan:
+        """``plan`` on validated inputs (t0: when the call started)."""
+        n = self.model.horizon
+        rejected0 = self.rejected_walks
+        av, hum = self.avqp.instant(av_x0, pv), self._human_instant(av_x0, h_x0, pv)
+        warm = self._warm
+        cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
+        if warm.pattern is not None and (cand is None or self._egoistic_may_win(av, hum, cand)):
+            # two starts, the better kept: the warm start (shifted previous pattern) can end in
+            # a worse local optimum than the egoistic plan's piece (measured on the commute:
+            # up to 0.7% above a nested SLSQP from the egoistic plan)
+            alt, it_e = self._search(None, False, av, hum)
+            iterations += it_e
+            if alt is not None and (cand is None or self._cand_cost(av, alt)
+                                    < self._cand_cost(av, cand)):
+                cand = alt
         if cand is not None:
             u, u_h, av_states, certificate = (cand.u, cand.predicted_u_human, cand.av_states,
                                               cand.certificate)
@@ -409,6 +448,8 @@ class StackelbergController:
         human_states = self.model.predict(h_x0, u_h, np.maximum(av_states[:n, 1], 0.0))
         elapsed = time.perf_counter() - t0
         cost = self.bilevel_cost(av_x0, pv, u, human_states[1:, 1])
+        self.plans += 1
         return AVPlan(u_av=u, av_states=av_states, u_human=u_h, human_states=human_states,
                       status=status, iterations=iterations, solve_time_s=elapsed,
-                      br_error=br_error, fallback=fallback, cost=cost, certificate=certificate)
+                      br_error=br_error, fallback=fallback, cost=cost, certificate=certificate,
+                      rejected_walks=self.rejected_walks - rejected0)

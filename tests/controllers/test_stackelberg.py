@@ -18,7 +18,7 @@ import copy
 import cvxpy as cp
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from socialav.controllers import (
     DEFAULT_HUMAN_WEIGHTS,
@@ -56,9 +56,14 @@ def independent_br(ctrl: StackelbergController, h_x0: np.ndarray, av_speed: np.n
 
 def osqp_br(ctrl: StackelbergController, h_x0: np.ndarray, av_speed: np.ndarray
             ) -> np.ndarray | None:
-    """u_H by raw OSQP with polishing; None unless its KKT residual proves it exact."""
-    plan = HumanPlanner(ctrl.human_params, ctrl.model, backend="osqp").plan(h_x0, av_speed)
-    return plan.u if plan.kkt_residual <= 1e-8 else None
+    """u_H by raw OSQP with polishing, else by cvxpy + OSQP (polished); None unless the KKT
+    residual proves the answer exact."""
+    for backend in ("osqp", "cvxpy"):
+        plan = HumanPlanner(ctrl.human_params, ctrl.model, backend=backend).plan(  # type: ignore[arg-type]
+            h_x0, av_speed)
+        if plan.kkt_residual <= 1e-8:
+            return plan.u
+    return None
 
 
 def make(phi: float = np.pi / 4) -> StackelbergController:
@@ -94,7 +99,7 @@ def test_prediction_is_the_best_response(s: tuple[float, float, float, float, fl
     assert plan.br_error <= 1e-5
     assert plan.certificate.kkt_residual <= 1e-9
     u_ind = osqp_br(ctrl, h_x0, plan.av_states[:, 1])
-    assume(u_ind is not None)          # OSQP did not polish: no exact reference this time
+    # no `assume`: every example is a real check (an example without an exact reference fails)
     assert u_ind is not None
     assert np.max(np.abs(plan.u_human - u_ind)) <= 1e-5
 
@@ -115,11 +120,15 @@ def test_no_feasible_perturbation_lowers_the_bilevel_cost() -> None:
 
     base = cost(plan.u_av)
     rng = np.random.default_rng(0)
+    checked = 0
     for _ in range(6):
         u = np.clip(plan.u_av + 1e-3 * rng.standard_normal(N), -4.0, 4.0)
         if ctrl.avqp.violation(av_x0, pv, u) > 0:
             continue
+        checked += 1
         assert cost(u) >= base - 1e-6 * (1.0 + abs(base))
+    assert checked >= 4     # the perturbations were really evaluated (see also
+    #                         test_solvers_and_optimality.py for random states)
 
 
 def test_phi_zero_is_egoistic() -> None:
