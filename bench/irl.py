@@ -1,10 +1,15 @@
-"""Bench (issue 5): max-entropy IRL fit time on the 120 shared I-80 pairs, the held-out table
-(IRL human vs calibrated IDM), and weight recovery vs number of synthetic windows.
+"""Bench (issue 10): the learned human against a calibrated IDM on real I-80 pairs, by variant.
 
-Run: ``.venv/bin/python bench/irl.py [--seeds 3] [--max-replay-steps N]``. The pairs are read
-from ``<project root>/../shared/data/ngsim/i80-pairs`` through the ingest library into a fresh
-DuckDB in a temp dir. Recovery: windows drawn from the model's own Laplace Gaussian
-(irl.synthetic) with known weights, fitted with the default options.
+Prints one table: variant x (spacing RMSE, speed RMSE, NRMSE, ratio to the IDM, share of
+events where the human is better, replay collisions, fit time), on the 20 shared test pairs
+(fit and IDM calibrated on the 100 training pairs) and by K-fold cross-validation over all 120
+(``--cv``; variants in ``--cv-variants``). Then the timings of the targets (pure fit on 100
+pairs, trajectory stage, ``validate`` on 20 pairs), and recovery from closed-loop
+``HumanPlanner`` demonstrations (``--recovery``).
+
+Run: ``.venv/bin/python bench/irl.py [--cv 5] [--cv-variants default,issue5] [--workers 2]
+[--refine-evals 40] [--recovery]``. The pairs are read from
+``<project root>/../shared/data/ngsim/i80-pairs`` into a fresh DuckDB in a temp dir.
 """
 
 from __future__ import annotations
@@ -12,102 +17,201 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 from socialav.controllers.params import HumanWeights
-from socialav.irl.demos import windows_from_events
-from socialav.irl.fit import estimate_tau_h, fit_weights
-from socialav.irl.synthetic import sample_demonstrations
+from socialav.irl.demos import EventSamples
+from socialav.irl.human_model import HumanFitOptions, cross_validate, fit_human, validate_human
+from socialav.irl.refine import RefineOptions
+from socialav.irl.synthetic import closed_loop_demonstrations
+from socialav.irl.validate import ReplayOptions, ValidationReport, calibrate_idm
 from socialav.pipeline.fits import fit_irl
 from socialav.pipeline.ingest import ingest
 from socialav.pipeline.store import Store
+from socialav.pipeline.validation import validate_fit
 
 PAIRS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ngsim" / "i80-pairs"
-TRUE = HumanWeights(acceleration=10.0, desired_speed=0.5, relative_speed=5.0,
-                    relative_distance=3.0)
 
 
-def real_data(max_replay_steps: int | None) -> None:
+def variants(refine_evals: int, workers: int) -> dict[str, tuple[str, HumanFitOptions]]:
+    base = HumanFitOptions()
+    refine = RefineOptions(max_evaluations=refine_evals, workers=max(workers, 1))
+    return {
+        "issue5": ("issue 5: d_s 5 m, tau p5 gap/v", HumanFitOptions(
+            ds_estimator="table-i", tau_estimator="percentile")),
+        "default": ("d_s p1 gap, tau median line", base),
+        "cs-preview": ("+ constant-speed preview", replace(
+            base, replay=ReplayOptions(preview="constant-speed"))),
+        "ca-preview": ("+ constant-accel preview", replace(
+            base, replay=ReplayOptions(preview="constant-accel"))),
+        "vl-1.2": ("+ speed limit x 1.2", replace(
+            base, replay=ReplayOptions(speed_limit_scale=1.2))),
+        "vl-1.5": ("+ speed limit x 1.5", replace(
+            base, replay=ReplayOptions(speed_limit_scale=1.5))),
+        "vl-2": ("+ speed limit x 2", replace(
+            base, replay=ReplayOptions(speed_limit_scale=2.0))),
+        "refine-vl1.2": ("+ refine, speed limit x 1.2", replace(
+            base, refine=refine, replay=ReplayOptions(speed_limit_scale=1.2))),
+        "refine-vl1.5": ("+ refine, speed limit x 1.5", replace(
+            base, refine=refine, replay=ReplayOptions(speed_limit_scale=1.5))),
+        "drop-active": ("+ drop constraint windows", replace(
+            base, constraint_windows="drop-active")),
+        "refine": ("+ trajectory stage (refine)", replace(base, refine=refine)),
+        "refine-ca": ("+ refine, const-accel preview", replace(
+            base, refine=refine, replay=ReplayOptions(preview="constant-accel"))),
+    }
+
+
+HEADER = (f"{'variant':<32}{'set':<9}{'spc m':>7}{'spd m/s':>8}{'NRMSE':>7}{'/IDM':>12}"
+          f"{'better':>8}{'coll':>5}{'fit s':>8}")
+
+
+def row(label: str, where: str, spacing: float, speed: float, nrmse: float, ratio: str,
+        better: float, collisions: int, fit_s: float) -> str:
+    return (f"{label:<32}{where:<9}{spacing:>7.3f}{speed:>8.3f}{nrmse:>7.3f}{ratio:>12}"
+            f"{better:>8.0%}{collisions:>5d}{fit_s:>8.1f}")
+
+
+def test_row(label: str, rep: ValidationReport, fit_s: float) -> str:
+    f = rep.pooled_irl
+    return row(label, "test20", f.spacing_rmse_m, f.speed_rmse_mps, f.nrmse, f"{rep.ratio:.3f}",
+               rep.share_better, rep.n_collisions, fit_s)
+
+
+def real_data(args: argparse.Namespace) -> None:
     if not (PAIRS / "manifest.csv").exists():
         print(f"skipped the real-data part: {PAIRS} not found")
         return
+    table = variants(args.refine_evals, args.workers)
+    chosen = [v for v in args.variants.split(",") if v]
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "i80.duckdb"
-        t0 = time.perf_counter()
         ingest([PAIRS], db=db)
-        t_ingest = time.perf_counter() - t0
         with Store(db, read_only=True) as store:
-            events = store.load_events()
+            frame = store.list_events()
+            events = store.load_events([int(e) for e in frame["event_id"]])
+            split = dict(zip(frame["event_id"].astype(int), frame["split"], strict=True))
+        if args.smoke:  # a quick check of the bench itself: a few short events
+            events = [replace(e, **{k: getattr(e, k)[:300] for k in (
+                "t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps",
+                "speed_limit_mps")}) for e in events[::10]]
+        train = [e for e in events if split[e.event_id] != "test"]
+        test = [e for e in events if split[e.event_id] == "test"]
         t0 = time.perf_counter()
-        windows = windows_from_events(events)
-        tau = estimate_tau_h(events)
-        fit = fit_weights(windows, tau)
-        t_all = time.perf_counter() - t0
-        print(f"I-80 pairs: {len(events)} events, ingest {t_ingest:.2f} s")
-        print(f"pooled fit on all {len(events)} pairs: {windows.n_windows} windows, "
-              f"tau_H {tau:.3f} s, fit {fit.fit_time_s:.2f} s (windows + tau + fit "
-              f"{t_all:.2f} s), {fit.n_iterations} iterations, converged {fit.converged}")
-        print("  weights: " + ", ".join(f"{k} {v:.4g}" for k, v in fit.weights.as_dict().items())
-              + f"; at bound: {', '.join(fit.at_bound) or 'none'}")
-        print(f"  log-likelihood {fit.log_likelihood:.1f} ({fit.mean_log_likelihood:.3f} "
-              "per window)")
-        t0 = time.perf_counter()
-        rep = fit_irl(db, max_replay_steps=max_replay_steps)
-        t_cmd = time.perf_counter() - t0
-        d = rep.to_dict()
-        v = d["validation"]
-        print(f"\nfit-irl (train {d['n_train_events']} / held-out {d['n_test_events']}, "
-              f"{d['split_rule']}): total {t_cmd:.1f} s, fit {d['optimizer']['fit_time_s']:.2f} s,"
-              f" replay {v['replay_time_s']:.1f} s, IDM calibration "
-              f"{v['idm_calibration_time_s']:.1f} s")
-        print("  weights: " + ", ".join(f"{k} {x:.4g}" for k, x in d["weights"].items())
-              + f"; tau_H {d['tau_h_s']:.3f} s; train log-lik per window "
-              f"{d['mean_log_likelihood']:.3f}; held-out {v['heldout_mean_log_likelihood']:.3f}"
-              f" ({v['heldout_n_windows']} windows)")
-        p = v["idm_params"]
-        print(f"  calibrated IDM: a {p['max_accel_mps2']:.3f}, b {p['comfort_decel_mps2']:.3f}, "
-              f"s0 {p['standstill_gap_m']:.3f} m, T {p['time_headway_s']:.3f} s, "
-              f"v0 {p['desired_speed_mps']:.2f} m/s (train spacing RMSE "
-              f"{v['idm_train']['spacing_rmse_m']:.3f} m)")
-        print(f"  replay fallbacks {v['n_fallbacks']}, soft-gap steps {v['n_soft_steps']}")
-        print(f"\n  {'held-out (pooled, ' + str(v['irl']['n_samples']) + ' samples)':<34}"
-              f"{'IRL human':>10}{'IDM':>10}")
-        for label, key in (("spacing RMSE [m]", "spacing_rmse_m"),
-                           ("speed RMSE [m/s]", "speed_rmse_mps"), ("spacing NRMSE [-]", "nrmse")):
-            print(f"  {label:<34}{v['irl'][key]:>10.3f}{v['idm'][key]:>10.3f}")
-        irl_wins = sum(e["irl"]["spacing_rmse_m"] < e["idm"]["spacing_rmse_m"]
-                       for e in v["per_event"])
-        print(f"  per event: IRL has the lower spacing RMSE on {irl_wins} of {v['n_events']}")
-        med = {m: float(np.median([e[m]["nrmse"] for e in v["per_event"]]))
-               for m in ("irl", "idm")}
-        print(f"  median per-event NRMSE: IRL {med['irl']:.3f}, IDM {med['idm']:.3f}")
+        idm = calibrate_idm(train)
+        print(f"I-80 pairs: {len(train)} train / {len(test)} test events; IDM calibrated on the "
+              f"train pairs in {time.perf_counter() - t0:.1f} s: "
+              + ", ".join(f"{k} {v:.3g}" for k, v in idm.params.__dict__.items()))
+        lines = [HEADER]
+        idm_line = None
+        fits = {}
+        for key in chosen:
+            label, opts = table[key]
+            fit = fit_human(train, opts)
+            fits[key] = fit
+            rep = validate_human(fit, train, test, idm=idm, workers=args.workers)
+            if idm_line is None:
+                g = rep.pooled_idm
+                idm_line = row("calibrated IDM", "test20", g.spacing_rmse_m, g.speed_rmse_mps,
+                               g.nrmse, "1", 0.0, sum(e["idm"]["min_gap_m"] <= 0
+                                                      for e in rep.per_event),
+                               idm.calibration_time_s)
+                lines.append(idm_line)
+            lines.append(test_row(label, rep, fit.fit_time_s))
+            w = fit.weights
+            print(f"  {key}: w ({w.acceleration:.4g}, {w.desired_speed:.3g}, "
+                  f"{w.relative_speed:.4g}, {w.relative_distance:.4g}), tau_H {fit.tau_h_s:.3f}"
+                  f" s, d_s {fit.ds_m:.2f} m, fit {fit.fit_time_s:.1f} s"
+                  + (f" (IRL {fit.irl.fit_time_s:.1f} s + refine {fit.refined.refine_time_s:.1f}"
+                     f" s, {fit.refined.n_evaluations} evaluations, train replay RMSE "
+                     f"{fit.refined.start_rmse_m:.3f} -> {fit.refined.final_rmse_m:.3f} m)"
+                     if fit.refined else "")
+                  + f"; test {rep.pooled_irl.spacing_rmse_m:.3f} m, ratio {rep.ratio:.3f}",
+                  flush=True)
+        for key in [v for v in args.cv_variants.split(",") if v] if args.cv else []:
+            label, opts = table[key]
+            t0 = time.perf_counter()
+            cv = cross_validate(events, args.cv, opts, workers=args.workers)
+            d = cv.as_dict()
+            p = d["pooled"]
+            if not any(line.startswith("calibrated IDM") and "cv" in line for line in lines):
+                lines.append(row("calibrated IDM", f"cv{args.cv}", p["idm_spacing_rmse_m"],
+                                 p["idm_speed_rmse_mps"], float("nan"), "1", 0.0, 0, 0.0))
+            lines.append(row(label, f"cv{args.cv}", p["irl_spacing_rmse_m"],
+                             p["irl_speed_rmse_mps"], float("nan"),
+                             f"{d['ratio_mean']:.2f}+-{d['ratio_std']:.2f}",
+                             p["share_events_irl_better"], d["n_collisions"],
+                             float(np.mean(cv.fit_times_s))))
+            print(f"  cv {key}: {time.perf_counter() - t0:.0f} s, fold ratios "
+                  + ", ".join(f"{r:.3f}" for r in cv.ratios) + f"; pooled ratio "
+                  f"{p['ratio_pooled']:.3f}", flush=True)
+        print("\n" + "\n".join(lines))
+        print("(spc/spd: pooled spacing/speed RMSE; /IDM: spacing RMSE ratio, for CV the mean "
+              "+- sd over folds; better: share of events with the lower spacing RMSE; coll: "
+              "replays whose gap reached 0; fit s: human fit time, CV: mean per fold; "
+              "NRMSE not pooled over folds)")
+        timings(db, args)
 
 
-def recovery(seeds: int) -> None:
-    print(f"\nrecovery of {TRUE.as_dict()} (tau_H 1.0 s), {seeds} seeds each")
-    print(f"  {'windows':>8}{'max rel err':>13}{'mean rel err':>14}{'fit s':>8}   per weight "
-          "(mean abs rel err)")
-    for n in (50, 100, 200, 400):
-        errs, times = [], []
-        for seed in range(seeds):
-            windows = sample_demonstrations(TRUE, 1.0, n, np.random.default_rng(100 + seed))
-            res = fit_weights(windows, 1.0)
-            errs.append(np.abs(res.weights.as_array() / TRUE.as_array() - 1.0))
-            times.append(res.fit_time_s)
-        e = np.array(errs)
-        per = ", ".join(f"{k} {x:.3f}" for k, x in zip(TRUE.as_dict(), e.mean(axis=0),
-                                                       strict=True))
-        print(f"  {n:>8}{e.max():>13.3f}{e.mean():>14.3f}{np.mean(times):>8.2f}   {per}")
+def timings(db: Path, args: argparse.Namespace) -> None:
+    """The targets' timings through the library the CLI calls."""
+    t0 = time.perf_counter()
+    rep = fit_irl(db, max_replay_steps=1, events_where="event_id % 10 = 1" if args.smoke
+                  else None)
+    t_fit = time.perf_counter() - t0
+    print(f"\nfit-irl (pure, 100 pairs): human fit {rep.human.fit_time_s:.1f} s "
+          f"(whole command with a 1-step validation {t_fit:.1f} s)")
+    t0 = time.perf_counter()
+    out = validate_fit(db, rep.fit_id, "split = 'test'" if not args.smoke else "event_id < 3",
+                       workers=args.workers)
+    print(f"validate on the 20 test pairs: {time.perf_counter() - t0:.1f} s "
+          f"(replay {out.validation.replay_time_s:.1f} s, IDM calibration "
+          f"{out.validation.idm.calibration_time_s:.1f} s), ratio {out.validation.ratio:.3f}")
+
+
+def recovery(args: argparse.Namespace) -> None:
+    true = HumanWeights(acceleration=1.0, desired_speed=0.05, relative_speed=0.5,
+                        relative_distance=0.3)
+    tau, ds = 1.2, 3.0
+    t0 = time.perf_counter()
+    events: list[EventSamples] = closed_loop_demonstrations(
+        true, tau, ds, args.recovery_events, np.random.default_rng(0))
+    print(f"\nrecovery from {len(events)} closed-loop HumanPlanner events (60 s, input noise "
+          f"0.15 m/s^2; generated in {time.perf_counter() - t0:.0f} s), truth w "
+          f"{tuple(true.as_array())}, tau_H {tau} s, d_s {ds} m")
+    truth_ratio = true.as_array() / true.acceleration
+    for label, opts in (("pure IRL", HumanFitOptions()),
+                        ("IRL + trajectory stage", HumanFitOptions(refine=RefineOptions(
+                            max_evaluations=args.refine_evals, workers=args.workers)))):
+        fit = fit_human(events, opts)
+        w = fit.weights.as_array()
+        ratio_err = (w / w[0]) / truth_ratio - 1.0
+        print(f"  {label:<24} w/w_a rel err (ds, rs, rd) "
+              + ", ".join(f"{x:+.2f}" for x in ratio_err[1:])
+              + f"; scale w_a {w[0]:.3g} (truth 1); tau_H {fit.tau_h_s:.3f} "
+              f"({fit.tau_h_s / tau - 1:+.1%}); d_s {fit.ds_m:.3f} ({fit.ds_m / ds - 1:+.1%});"
+              f" {fit.fit_time_s:.0f} s")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--max-replay-steps", type=int, default=None)
+    parser.add_argument("--variants", default="issue5,default,cs-preview,ca-preview,vl-1.2,"
+                                              "drop-active,refine")
+    parser.add_argument("--cv", type=int, default=5)
+    parser.add_argument("--cv-variants", default="issue5,default")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--refine-evals", type=int, default=RefineOptions().max_evaluations)
+    parser.add_argument("--recovery", action="store_true")
+    parser.add_argument("--recovery-events", type=int, default=12)
+    parser.add_argument("--skip-real", action="store_true")
+    parser.add_argument("--smoke", action="store_true", help="a few short events only")
     args = parser.parse_args()
-    real_data(args.max_replay_steps)
-    recovery(args.seeds)
+    if not args.skip_real:
+        real_data(args)
+    if args.recovery:
+        recovery(args)
 
 
 if __name__ == "__main__":

@@ -13,7 +13,7 @@ of one event are close to independent demonstrations. ``stride = N // 2`` gives 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -172,6 +172,17 @@ class EventSamples:
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+
+def scale_speed_limit(events: Sequence[EventSamples], factor: float) -> list[EventSamples]:
+    """The events with their speed limit v_L multiplied by ``factor`` (the speed-limit
+    feature's scale; 1 returns the events unchanged)."""
+    if not (np.isfinite(factor) and factor > 0):
+        raise ValueError(f"the speed-limit scale must be a positive number, got {factor!r}")
+    if factor == 1.0:
+        return list(events)
+    return [replace(e, speed_limit_mps=np.asarray(e.speed_limit_mps, dtype=float) * factor)
+            for e in events]
 
 
 def windows_from_events(

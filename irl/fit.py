@@ -35,6 +35,7 @@ TAU_PERCENTILE = 5.0
 TAU_MIN_SPEED_MPS = 5.0
 TAU_FLOOR_S = 0.1
 LOG_WEIGHT_BOUNDS = (math.log(1e-4), math.log(1e4))
+UNDEFINED_OBJECTIVE = 1e300   # the objective where the likelihood is not defined (a wall)
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,16 @@ def fit_weights(windows: WindowSet, tau_h_s: float, *, options: FitOptions | Non
     scale = 1.0 / windows.n_windows
 
     def objective(log_w: np.ndarray) -> tuple[float, np.ndarray]:
-        value, grad = log_likelihood_and_grad(deriv, log_w)
+        # Where the likelihood is not defined (the reward Hessian not negative definite, or a
+        # non-finite value at extreme weights) the objective is a wall: the line search of
+        # L-BFGS-B steps back from it instead of aborting the fit.
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                value, grad = log_likelihood_and_grad(deriv, log_w)
+        except (ValueError, np.linalg.LinAlgError):
+            return UNDEFINED_OBJECTIVE, np.zeros(4)
+        if not (math.isfinite(value) and np.all(np.isfinite(grad))):
+            return UNDEFINED_OBJECTIVE, np.zeros(4)
         return -value * scale, -grad * scale
 
     lo, hi = options.log_weight_bounds
@@ -132,7 +142,12 @@ def fit_weights(windows: WindowSet, tau_h_s: float, *, options: FitOptions | Non
     ]
     best = None
     n_iter = n_eval = 0
-    for start in starts:
+    defined = [s for s in starts if objective(np.clip(s, lo, hi))[0] < UNDEFINED_OBJECTIVE]
+    if not defined:
+        raise ValueError(f"the likelihood is not defined at any of the {len(starts)} start "
+                         "point(s) (reward Hessian not negative definite or non-finite): "
+                         "choose other starts or narrower log-weight bounds")
+    for start in defined:
         res = minimize(objective, np.clip(start, lo, hi), jac=True, method="L-BFGS-B",
                        bounds=[(lo, hi)] * 4, options={"maxiter": options.max_iter})
         n_iter += int(res.nit)

@@ -1,4 +1,8 @@
-"""`socialav fit-irl`: max-entropy IRL of the human cost over stored events (issue 5)."""
+"""`socialav fit-irl`: max-entropy IRL of the human cost over stored events (issues 5, 10).
+
+``--refine`` adds the trajectory stage (irl.refine) and stores it as a second fit;
+``--cv K`` cross-validates the recipe over events instead of storing a fit.
+"""
 
 from __future__ import annotations
 
@@ -10,9 +14,27 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from ..irl.human_model import CrossValidation, HumanFitOptions
+from ..irl.refine import RefineOptions
+from ..irl.validate import PREVIEWS, ReplayOptions
 from .cmd_common import DbOption, echo_json, stderr_progress, user_errors
-from .fits import FitIRLReport, fit_irl
+from .errors import InputError
+from .fits import FitIRLReport, cross_validate_irl, fit_irl
 from .store import DEFAULT_DB
+
+
+def _cv_table(cv: CrossValidation) -> Table:
+    d = cv.as_dict()
+    table = Table(title=f"{d['k']}-fold cross-validation (spacing RMSE ratio IRL / IDM)")
+    for col in ("fold", "events", "IRL m", "IDM m", "ratio", "IRL better"):
+        table.add_column(col, justify="right")
+    for f in d["folds"]:
+        table.add_row(str(f["fold"]), str(f["n_events"]), f"{f['irl']['spacing_rmse_m']:.3f}",
+                      f"{f['idm']['spacing_rmse_m']:.3f}", f"{f['ratio']:.3f}",
+                      f"{f['share_events_irl_better']:.0%}")
+    table.add_row("mean +- sd", "", "", "", f"{d['ratio_mean']:.3f} +- {d['ratio_std']:.3f}",
+                  f"{d['pooled']['share_events_irl_better']:.0%}")
+    return table
 
 
 def _table(report: FitIRLReport) -> Table:
@@ -24,8 +46,13 @@ def _table(report: FitIRLReport) -> Table:
         table.add_row(f"w {name}", f"{value:.5g}")
     # row labels carry units in brackets, which rich would read as markup
     label_rows: list[tuple[str, str]] = []
+    label_rows.append(("method", d["method"]))
     label_rows.append(("tau_H [s]", f"{d['tau_h_s']:.3f}"
                        + (" (estimated)" if d["tau_h_estimated"] else "")))
+    label_rows.append(("d_s [m]", f"{d['ds_m']:.3f}"
+                       + (" (estimated)" if d["ds_estimated"] else "")))
+    if "base_fit" in d:
+        label_rows.append(("IRL start (stored as)", str(d["base_fit"]["fit_id"])))
     label_rows.append(("windows (train events)", f"{d['n_windows']} ({d['n_train_events']})"))
     label_rows.append(("log-likelihood (per window)",
                        f"{d['log_likelihood']:.1f} ({d['mean_log_likelihood']:.3f})"))
@@ -50,8 +77,31 @@ def register(app: typer.Typer) -> None:
     def fit_irl_command(
         db: DbOption = Path(DEFAULT_DB),
         tau_h: float | None = typer.Option(
-            None, "--tau-h", help="Human minimum time headway tau_H [s]; estimated if omitted."
+            None, "--tau-h", help="Human time headway tau_H [s]; estimated if omitted."
         ),
+        ds: float | None = typer.Option(
+            None, "--ds", help="Human standstill gap d_s [m]; estimated if omitted."
+        ),
+        refine: bool = typer.Option(
+            False, "--refine",
+            help="Add the trajectory stage (weights, tau_H, d_s tuned on the replay spacing "
+                 "error of the training events); stored as a second fit."
+        ),
+        refine_evals: int = typer.Option(
+            RefineOptions().max_evaluations, "--refine-evals", min=1,
+            help="Replay evaluations of the trajectory stage."
+        ),
+        cv: int | None = typer.Option(
+            None, "--cv", help="K-fold cross-validation over the events (stores no fit)."
+        ),
+        preview: str = typer.Option(
+            "perfect", "--preview",
+            help="The human's preview of its leader in the replay: " + ", ".join(PREVIEWS)
+        ),
+        speed_limit_scale: float = typer.Option(
+            1.0, "--speed-limit-scale", help="Factor on each event's speed limit v_L."
+        ),
+        workers: int = typer.Option(1, "--workers", min=1, help="Replay processes."),
         events: str | None = typer.Option(
             None, "--events", help="SQL WHERE over the events table, e.g. \"lane = 2\"."
         ),
@@ -63,9 +113,29 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Fit the human cost weights by max-entropy IRL and validate on held-out events."""
         with user_errors(), stderr_progress("fit-irl") as progress:
-            result = fit_irl(db, tau_h_s=tau_h, events_where=events, driver_id=driver,
-                             max_replay_steps=max_replay_steps, progress=progress)
-        if as_json:
+            try:
+                replay = ReplayOptions(preview=preview,  # type: ignore[arg-type]
+                                       speed_limit_scale=speed_limit_scale)
+            except ValueError as exc:
+                raise InputError(str(exc)) from exc
+            recipe = HumanFitOptions(
+                replay=replay,
+                refine=RefineOptions(max_evaluations=refine_evals, workers=max(workers, 2))
+                if refine else None)
+            if cv is not None:
+                folds = cross_validate_irl(db, cv, tau_h_s=tau_h, ds_m=ds, events_where=events,
+                                           driver_id=driver, options=recipe, workers=workers,
+                                           progress=progress)
+            else:
+                result = fit_irl(db, tau_h_s=tau_h, ds_m=ds, events_where=events,
+                                 driver_id=driver, max_replay_steps=max_replay_steps,
+                                 options=recipe, workers=workers, progress=progress)
+        if cv is not None:
+            if as_json:
+                echo_json(folds.as_dict())
+            else:
+                Console().print(_cv_table(folds))
+        elif as_json:
             echo_json(result.to_dict())
         else:
             Console().print(_table(result))

@@ -4,8 +4,8 @@
 Held-out split of the chosen events: the events whose ``split`` column is 'test' when any of
 the chosen events has one; otherwise every 5th event in ``event_id`` order (positions 4, 9,
 14, ... counting from 0), and when that leaves none (2-4 events) the last event. A single event
-is fitted without validation. The fit uses the training events only; tau_H is estimated from
-them unless given (irl.fit). The speed limit of each window is its event's
+is fitted without validation. The fit uses the training events only; d_s and tau_H are
+estimated from them unless given (irl.human_model). The speed limit of each window is its event's
 ``event_samples.speed_limit_mps``; ``irl_fits.speed_limit_mps`` stores the median over the
 training events for reference.
 """
@@ -16,7 +16,7 @@ import json
 import math
 import time
 import uuid
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -31,52 +31,84 @@ from ..controllers.params import (
     DEFAULT_TAU_H_S,
     HumanWeights,
 )
-from ..irl.demos import EventSamples, WindowSet, windows_from_events
-from ..irl.fit import FitOptions, FitResult, estimate_tau_h, fit_weights
-from ..irl.validate import ValidationReport, validate
+from ..irl.demos import EventSamples, WindowSet, scale_speed_limit, windows_from_events
+from ..irl.fit import FitOptions, FitResult
+from ..irl.human_model import (
+    CrossValidation,
+    HumanFit,
+    HumanFitOptions,
+    cross_validate,
+    fit_human,
+    validate_human,
+)
+from ..irl.validate import ValidationReport, calibrate_idm
 from .errors import InputError
 from .progress import Progress, no_progress
 from .store import Store
 
 METHOD = "maxent-irl-laplace (Levine & Koltun 2012), L-BFGS-B on log w"
+REFINED_METHOD = ("maxent-irl-laplace + trajectory calibration (Nelder-Mead on the replay "
+                  "spacing MSE of the training events; weight ratios, tau_H, d_s)")
 
 
 @dataclass(frozen=True)
 class FitIRLReport:
-    """What ``fit_irl`` did: the stored fit id, the fit, the validation (None without held-out
-    events), and the event ids used."""
+    """What ``fit_irl`` did: the stored fit id (the refined fit's with ``--refine``, whose IRL
+    start is stored too, as ``base_fit_id``), the fitted human (both stages), the validation
+    of the final model and of the IRL stage (None without held-out events), and the event ids
+    used."""
 
     fit_id: str
-    fit: FitResult
+    human: HumanFit
     validation: ValidationReport | None
     train_event_ids: tuple[int, ...]
     test_event_ids: tuple[int, ...]
     split_rule: str
     tau_estimated: bool
+    base_fit_id: str | None = None
+    base_validation: ValidationReport | None = None
 
     def __post_init__(self) -> None:
         if not self.train_event_ids:
             raise ValueError("FitIRLReport needs at least one training event")
 
+    @property
+    def fit(self) -> FitResult:
+        """The max-entropy IRL stage."""
+        return self.human.irl
+
     def to_dict(self) -> dict[str, Any]:
         f = self.fit
-        return {
+        h = self.human
+        doc: dict[str, Any] = {
             "fit_id": self.fit_id,
-            "weights": f.weights.as_dict(),
-            "tau_h_s": f.tau_h_s,
+            "method": REFINED_METHOD if h.refined is not None else METHOD,
+            "weights": h.weights.as_dict(),
+            "tau_h_s": h.tau_h_s,
+            "ds_m": h.ds_m,
             "tau_h_estimated": self.tau_estimated,
+            "ds_estimated": h.ds_estimated,
             "n_windows": f.n_windows,
-            "log_likelihood": f.log_likelihood,
-            "mean_log_likelihood": f.mean_log_likelihood,
+            "log_likelihood": h.log_likelihood,
+            "mean_log_likelihood": h.log_likelihood / f.n_windows,
             "optimizer": {"converged": f.converged, "message": f.message,
                           "iterations": f.n_iterations, "evaluations": f.n_evaluations,
                           "starts": f.n_starts, "at_bound": list(f.at_bound),
                           "fit_time_s": f.fit_time_s},
+            "human_model": h.options.replay.as_dict(),
             "n_train_events": len(self.train_event_ids),
             "n_test_events": len(self.test_event_ids),
             "split_rule": self.split_rule,
             "validation": None if self.validation is None else self.validation.as_dict(),
         }
+        if h.refined is not None:
+            doc["refine"] = h.refined.as_dict()
+            doc["base_fit"] = {
+                "fit_id": self.base_fit_id, "method": METHOD, "weights": f.weights.as_dict(),
+                "tau_h_s": f.tau_h_s, "ds_m": h.irl_ds_m, "log_likelihood": f.log_likelihood,
+                "validation": None if self.base_validation is None
+                else self.base_validation.as_dict()}
+        return doc
 
 
 def split_events(event_ids: list[int], splits: list[Any]) -> tuple[list[int], list[int], str]:
@@ -101,106 +133,199 @@ def _windows(events: list[EventSamples], what: str) -> WindowSet:
         raise InputError(f"{what}: {exc}") from exc
 
 
+def _check_pins(tau_h_s: float | None, ds_m: float | None) -> None:
+    if tau_h_s is not None and not (math.isfinite(tau_h_s) and tau_h_s > 0):
+        raise InputError(f"--tau-h must be a positive number of seconds, got {tau_h_s}")
+    if ds_m is not None and not (math.isfinite(ds_m) and ds_m > 0):
+        raise InputError(f"--ds must be a positive number of metres, got {ds_m}")
+
+
+def _chosen_events(store: Store, events_where: str | None, driver_id: str | None
+                   ) -> tuple[list[int], list[Any], dict[int, EventSamples]]:
+    chosen = store.list_events(events_where, driver_id=driver_id)
+    if chosen.empty:
+        what = "the database has no events" if not (events_where or driver_id) else \
+            "no events match the filter"
+        raise InputError(f"{what} (run `socialav ingest` first)", store.path)
+    ids = [int(e) for e in chosen["event_id"]]
+    splits = [None if s is None or (isinstance(s, float) and math.isnan(s)) else str(s)
+              for s in chosen["split"]]
+    by_id = {e.event_id: e for e in store.load_events(ids)}
+    missing = [e for e in ids if e not in by_id]
+    if missing:
+        raise InputError(f"events without samples: {missing[:5]}", store.path)
+    return ids, splits, by_id
+
+
+def _human_options(tau_h_s: float | None, ds_m: float | None,
+                   options: HumanFitOptions | FitOptions | None) -> HumanFitOptions:
+    if isinstance(options, HumanFitOptions):
+        return replace(options, tau_h_s=tau_h_s if tau_h_s is not None else options.tau_h_s,
+                       ds_m=ds_m if ds_m is not None else options.ds_m)
+    return HumanFitOptions(tau_h_s=tau_h_s, ds_m=ds_m,
+                           fit=options if options is not None else FitOptions())
+
+
 def fit_irl(
     db: Path | str,
     *,
     tau_h_s: float | None = None,
+    ds_m: float | None = None,
     events_where: str | None = None,
     driver_id: str | None = None,
     max_replay_steps: int | None = None,
-    options: FitOptions | None = None,
+    options: HumanFitOptions | FitOptions | None = None,
+    workers: int = 1,
     progress: Progress = no_progress,
 ) -> FitIRLReport:
-    """Fit the human cost on the chosen events of ``db``, validate, store one ``irl_fits`` row.
+    """Fit the human model on the chosen events of ``db``, validate, store its ``irl_fits``
+    row; with a trajectory stage (``HumanFitOptions.refine``) the IRL start and the refined
+    model are stored as two rows, each with its method.
 
     Raises ``InputError`` (and stores nothing) for a missing database, no matching events,
-    NaN/inf samples, or ``tau_h_s`` <= 0.
+    NaN/inf samples, or a pinned ``tau_h_s`` / ``ds_m`` <= 0.
     """
     report = progress
-    if tau_h_s is not None and not (math.isfinite(tau_h_s) and tau_h_s > 0):
-        raise InputError(f"--tau-h must be a positive number of seconds, got {tau_h_s}")
+    _check_pins(tau_h_s, ds_m)
     if max_replay_steps is not None and max_replay_steps < 1:
         raise InputError(f"the replay step cap must be positive, got {max_replay_steps}")
+    recipe = _human_options(tau_h_s, ds_m, options)
+    if max_replay_steps is not None:
+        recipe = replace(recipe, replay=replace(recipe.replay, max_steps=max_replay_steps))
     path = Path(db)
     if not path.exists():
         raise InputError("database does not exist (run `socialav ingest` first)", path)
     t0 = time.perf_counter()
     with Store(path) as store:
         report("loading events", 0.05)
-        chosen = store.list_events(events_where, driver_id=driver_id)
-        if chosen.empty:
-            what = "the database has no events" if not (events_where or driver_id) else \
-                "no events match the filter"
-            raise InputError(f"{what} (run `socialav ingest` first)", path)
-        ids = [int(e) for e in chosen["event_id"]]
-        splits = [None if s is None or (isinstance(s, float) and math.isnan(s)) else str(s)
-                  for s in chosen["split"]]
+        ids, splits, by_id = _chosen_events(store, events_where, driver_id)
         train_ids, test_ids, rule = split_events(ids, splits)
-        by_id = {e.event_id: e for e in store.load_events(ids)}
-        missing = [e for e in ids if e not in by_id]
-        if missing:
-            raise InputError(f"events without samples: {missing[:5]}", path)
         train = [by_id[e] for e in train_ids]
         test = [by_id[e] for e in test_ids]
-        windows = _windows(train, "training events")
+        windows = _windows(scale_speed_limit(train, recipe.replay.speed_limit_scale),
+                           "training events")
         if test:
             _windows(test, "held-out events")  # reject NaN before any long work
-        estimated = tau_h_s is None
-        if tau_h_s is None:
-            try:
-                tau_h_s = estimate_tau_h(train)
-            except ValueError as exc:
-                raise InputError(str(exc), path) from exc
-        report(f"fitting {windows.n_windows} windows", 0.2)
-        fit = fit_weights(windows, tau_h_s, options=options)
-        validation = None
+        stage = "fitting" if recipe.refine is None else "fitting and refining"
+        report(f"{stage} on {windows.n_windows} windows", 0.2)
+        try:
+            human = fit_human(train, recipe)
+        except ValueError as exc:
+            raise InputError(str(exc), path) from exc
+        validation = base_validation = None
         if test:
-            report(f"validating on {len(test)} held-out events", 0.5)
-            validation = validate(fit.weights, fit.tau_h_s, train, test,
-                                  max_steps=max_replay_steps)
+            report(f"validating on {len(test)} held-out events", 0.6)
+            idm = calibrate_idm(train)
+            validation = validate_human(human, train, test, idm=idm, workers=workers)
+            if human.refined is not None:
+                base_validation = validate_human(human, train, test, idm=idm,
+                                                 workers=workers, stage="irl")
         report("storing the fit", 0.95)
-        stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
-        fit_id = f"irl-{stamp}-{uuid.uuid4().hex[:8]}"
-        limits = [float(np.max(e.speed_limit_mps)) for e in train]
         data = {"db": str(path), "events_where": events_where, "driver_id": driver_id,
                 "train_event_ids": train_ids, "test_event_ids": test_ids, "split_rule": rule,
                 "n_windows": windows.n_windows, "window_stride": windows.horizon}
-        opts = dict(fit.options)
-        opts.update({"tau_h_s_given": not estimated, "max_replay_steps": max_replay_steps,
-                     "optimizer": {"converged": fit.converged, "message": fit.message,
-                                   "iterations": fit.n_iterations,
-                                   "at_bound": list(fit.at_bound)},
-                     "fit_time_s": fit.fit_time_s,
-                     "total_time_s": time.perf_counter() - t0})
-        w = fit.weights
+        limit = float(np.median([float(np.max(e.speed_limit_mps)) for e in train]))
+        base_id = _new_fit_id()
+        fit_id = base_id if human.refined is None else _new_fit_id()
+        common = {"tau_h_s_given": tau_h_s is not None, "ds_m_given": ds_m is not None,
+                  "max_replay_steps": max_replay_steps, "recipe": recipe.as_dict(),
+                  "human_model": {"speed_limit_scale": recipe.replay.speed_limit_scale,
+                                  "preview": recipe.replay.preview},
+                  "total_time_s": time.perf_counter() - t0}
+        f = human.irl
+        irl_opts = dict(f.options)
+        irl_opts.update(common)
+        irl_opts.update({"optimizer": {"converged": f.converged, "message": f.message,
+                                       "iterations": f.n_iterations,
+                                       "at_bound": list(f.at_bound)},
+                         "fit_time_s": f.fit_time_s})
         with store.transaction():
-            store.con.execute(
-                "INSERT INTO irl_fits (fit_id, acceleration, desired_speed, relative_speed, "
-                "relative_distance, tau_h_s, ds_m, speed_limit_mps, horizon, data, "
-                "log_likelihood, method, options, validation, code_version) "
-                "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                [fit_id, w.acceleration, w.desired_speed, w.relative_speed, w.relative_distance,
-                 fit.tau_h_s, DEFAULT_STANDSTILL_GAP_M, float(np.median(limits)),
-                 windows.horizon, json.dumps(data),
-                 fit.log_likelihood, METHOD, json.dumps(opts),
-                 None if validation is None else json.dumps(validation.as_dict()),
-                 __version__],
-            ).fetchall()
+            _insert(store, base_id, f.weights, f.tau_h_s, human.irl_ds_m, limit,
+                    windows.horizon, data, f.log_likelihood, METHOD, irl_opts,
+                    base_validation if human.refined is not None else validation)
+            if human.refined is not None:
+                r = human.refined
+                ref_opts = dict(common)
+                ref_opts.update({"base_fit_id": base_id, "refine": r.as_dict(),
+                                 "fit_time_s": human.fit_time_s})
+                _insert(store, fit_id, r.weights, r.tau_h_s, r.ds_m, limit, windows.horizon,
+                        data, human.log_likelihood, REFINED_METHOD, ref_opts, validation)
     report("done", 1.0)
-    return FitIRLReport(fit_id=fit_id, fit=fit, validation=validation,
+    return FitIRLReport(fit_id=fit_id, human=human, validation=validation,
                         train_event_ids=tuple(train_ids), test_event_ids=tuple(test_ids),
-                        split_rule=rule, tau_estimated=estimated)
+                        split_rule=rule, tau_estimated=tau_h_s is None,
+                        base_fit_id=base_id if human.refined is not None else None,
+                        base_validation=base_validation)
+
+
+def _new_fit_id() -> str:
+    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
+    return f"irl-{stamp}-{uuid.uuid4().hex[:8]}"
+
+
+def _insert(store: Store, fit_id: str, w: HumanWeights, tau_h_s: float, ds_m: float,
+            limit: float, horizon: int, data: dict[str, Any], log_likelihood: float | None,
+            method: str, options: dict[str, Any], validation: ValidationReport | None) -> None:
+    store.con.execute(
+        "INSERT INTO irl_fits (fit_id, acceleration, desired_speed, relative_speed, "
+        "relative_distance, tau_h_s, ds_m, speed_limit_mps, horizon, data, "
+        "log_likelihood, method, options, validation, code_version) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        [fit_id, w.acceleration, w.desired_speed, w.relative_speed, w.relative_distance,
+         tau_h_s, ds_m, limit, horizon, json.dumps(data), log_likelihood, method,
+         json.dumps(options), None if validation is None else json.dumps(validation.as_dict()),
+         __version__],
+    ).fetchall()
+
+
+def cross_validate_irl(
+    db: Path | str,
+    k: int,
+    *,
+    tau_h_s: float | None = None,
+    ds_m: float | None = None,
+    events_where: str | None = None,
+    driver_id: str | None = None,
+    options: HumanFitOptions | FitOptions | None = None,
+    workers: int = 1,
+    progress: Progress = no_progress,
+) -> CrossValidation:
+    """K-fold cross-validation over ALL chosen events (the split column is ignored) of the
+    human recipe against an IDM calibrated per fold; nothing is stored."""
+    _check_pins(tau_h_s, ds_m)
+    if k < 2:
+        raise InputError(f"--cv needs K >= 2 folds, got {k}")
+    recipe = _human_options(tau_h_s, ds_m, options)
+    path = Path(db)
+    if not path.exists():
+        raise InputError("database does not exist (run `socialav ingest` first)", path)
+    with Store(path, read_only=True) as store:
+        progress("loading events", 0.05)
+        ids, _, by_id = _chosen_events(store, events_where, driver_id)
+    events = [by_id[e] for e in ids]
+    if len(events) < k:
+        raise InputError(f"--cv {k} needs at least {k} events, the filter chose {len(events)}",
+                         path)
+    _windows(events, "events")
+    progress(f"{k}-fold cross-validation over {len(events)} events", 0.1)
+    try:
+        return cross_validate(events, k, recipe, workers=workers)
+    except ValueError as exc:
+        raise InputError(str(exc), path) from exc
 
 
 @dataclass(frozen=True)
 class HumanModel:
     """The human a run plans against: weights, tau_H [s], d_s [m] and the fit they came from
-    (None for the documented default human, ``controllers.params``)."""
+    (None for the documented default human, ``controllers.params``). ``speed_limit_scale`` is
+    the factor on v_L (and so on the bound v_H <= v_max) the fit was made and validated with
+    (``fit-irl --speed-limit-scale``; 1 = DESIGN.md's v_max = v_L)."""
 
     weights: HumanWeights = DEFAULT_HUMAN_WEIGHTS
     tau_h_s: float = DEFAULT_TAU_H_S
     fit_id: str | None = None
     ds_m: float = DEFAULT_STANDSTILL_GAP_M
+    speed_limit_scale: float = 1.0
 
     @property
     def label(self) -> str:
@@ -232,7 +357,7 @@ def load_fit(store_or_db_path: Store | Path | str, fit_id: str | None = None
 
 def _load_fit(store: Store, fit_id: str | None) -> HumanModel | None:
     cols = ("acceleration, desired_speed, relative_speed, relative_distance, tau_h_s, fit_id, "
-            "ds_m")
+            "ds_m, options")
     if fit_id is None:
         row = store.fetch_one(
             f"SELECT {cols} FROM irl_fits ORDER BY created_at DESC, fit_id DESC LIMIT 1")
@@ -243,5 +368,11 @@ def _load_fit(store: Store, fit_id: str | None) -> HumanModel | None:
         if row is None:
             raise InputError(f"no IRL fit with fit_id {fit_id!r}", store.path)
     weights = HumanWeights.from_array(np.array(row[:4], dtype=float))
+    try:
+        opts = json.loads(row[7]) if isinstance(row[7], str) else {}
+    except json.JSONDecodeError:
+        opts = {}
+    model = opts.get("human_model", {}) if isinstance(opts, dict) else {}
     return HumanModel(weights=weights, tau_h_s=float(row[4]), fit_id=str(row[5]),
-                      ds_m=float(row[6]))
+                      ds_m=float(row[6]),
+                      speed_limit_scale=float(model.get("speed_limit_scale", 1.0)))

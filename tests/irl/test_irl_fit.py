@@ -58,3 +58,20 @@ def test_multiple_starts_reach_the_same_optimum() -> None:
     assert many.log_likelihood >= one.log_likelihood - 1e-6 * abs(one.log_likelihood)
     with pytest.raises(ValueError, match="starts"):
         FitOptions(starts=((0.0, 0.0, 0.0),))  # type: ignore[arg-type]
+
+
+def test_an_undefined_likelihood_is_a_wall_not_an_abort() -> None:
+    """Issue 13: a start (or a trial point) where the reward Hessian is not negative definite
+    used to raise from inside L-BFGS-B and abort the fit."""
+    windows = sample_demonstrations(TRUE, 1.0, 20, np.random.default_rng(3))
+    wide = (-800.0, 800.0)
+    undefined = (-750.0, -750.0, -750.0, -750.0)     # exp(-750) = 0: M is singular
+    good = tuple(float(x) for x in np.log([10.0, 0.5, 5.0, 3.0]))
+    fit = fit_weights(windows, 1.0, options=FitOptions(log_weight_bounds=wide,
+                                                       starts=(undefined, good)))
+    reference = fit_weights(windows, 1.0, options=FitOptions(starts=(good,)))
+    assert fit.converged and np.all(np.isfinite(fit.weights.as_array()))
+    assert fit.log_likelihood == pytest.approx(reference.log_likelihood, rel=1e-6)
+    with pytest.raises(ValueError, match="not defined at any of the 1 start"):
+        fit_weights(windows, 1.0, options=FitOptions(log_weight_bounds=wide,
+                                                     starts=(undefined,)))

@@ -1,4 +1,5 @@
-"""`socialav fit-irl` on real DuckDB stores: the shared I-80 pairs and synthetic sim-demos."""
+"""`socialav fit-irl` and `socialav validate` on real DuckDB stores: the shared I-80 pairs and
+synthetic sim-demos."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 import typer
 from socialav.controllers.params import IDMParams
 from socialav.irl.validate import simulate_idm
-from socialav.pipeline import cmd_fit_irl
+from socialav.pipeline import cmd_fit_irl, cmd_validate
 from socialav.pipeline.errors import InputError
 from socialav.pipeline.fits import load_fit
 from socialav.pipeline.ingest import ingest
@@ -27,15 +28,21 @@ def _app() -> typer.Typer:
 
     @app.callback()
     def _root() -> None:
-        """socialav (test shell with the fit-irl command only)."""
+        """socialav (test shell with the fit-irl and validate commands only)."""
 
     cmd_fit_irl.register(app)
+    cmd_validate.register(app)
     return app
 
 
-def _run(args: list[str]) -> tuple[int, str, str]:
-    result = CliRunner().invoke(_app(), ["fit-irl", *args])
+def _run(args: list[str], command: str = "fit-irl") -> tuple[int, str, str]:
+    result = CliRunner().invoke(_app(), [command, *args])
     return result.exit_code, result.stdout, result.stderr
+
+
+def _fingerprint(db: Path) -> dict[str, tuple[int, int]]:
+    with Store(db, read_only=True) as store:
+        return store.fingerprint()
 
 
 def _n_fits(db: Path) -> int:
@@ -148,3 +155,98 @@ def test_fit_irl_on_the_shared_i80_pairs(i80_pairs: Path, tmp_path: Path) -> Non
         assert 0.0 < v[model]["nrmse"] < 1.0
     assert math.isfinite(v["heldout_mean_log_likelihood"])
     assert _n_fits(db) == 1
+
+
+def test_pinned_ds_and_tau_are_stored_and_validate_replays_the_fit(sim_db: Path) -> None:
+    code, out, err = _run(["--db", str(sim_db), "--ds", "4", "--tau-h", "1.1", "--json",
+                           "--max-replay-steps", "20"])
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["ds_m"] == 4.0 and doc["tau_h_s"] == 1.1 and not doc["ds_estimated"]
+    fit = load_fit(sim_db, doc["fit_id"])
+    assert fit is not None and fit.ds_m == 4.0 and fit.tau_h_s == 1.1
+    before = _fingerprint(sim_db)
+    code, out, err = _run(["--db", str(sim_db), "--fit", doc["fit_id"], "--events",
+                           "event_id <= 2", "--json"], "validate")
+    assert code == 0, err
+    v = json.loads(out)
+    assert v["fit_id"] == doc["fit_id"] and v["n_events"] == 2
+    for model in ("irl", "idm"):  # DESIGN.md's validate JSON
+        assert set(v[model]) == {"spacing_rmse_m", "speed_rmse_mps", "nrmse", "n_samples"}
+        assert v[model]["n_samples"] == 2 * 400
+    assert [e["event_id"] for e in v["per_event"]] == [1, 2]
+    for e in v["per_event"]:
+        assert e["n_samples"] == 400
+        for model in ("irl", "idm"):
+            assert e[model]["min_gap_m"] > 0.0 and e[model]["spacing_rmse_m"] >= 0.0
+    assert v["human"]["ds_m"] == 4.0
+    assert v["n_idm_events"] == len(json.loads(
+        Store(sim_db, read_only=True).fetch_one("SELECT data FROM irl_fits")[0]  # type: ignore[index]
+    )["train_event_ids"])
+    assert _fingerprint(sim_db) == before  # validate stores nothing
+    code, out, err = _run(["--db", str(sim_db), "--fit", doc["fit_id"], "--events",
+                           "event_id = 3", "--idm-events", "event_id <> 3"], "validate")
+    assert code == 0, err
+    assert "IRL human" in out
+
+
+def test_validate_bad_input_exits_2_and_stores_nothing(sim_db: Path, tmp_path: Path) -> None:
+    code, out, err = _run(["--db", str(sim_db), "--max-replay-steps", "5", "--json"])
+    assert code == 0, err
+    fit_id = json.loads(out)["fit_id"]
+    before = _fingerprint(sim_db)
+    cases = [
+        (["--fit", "irl-nope", "--events", "event_id = 1"], "no IRL fit"),
+        (["--fit", fit_id, "--events", "event_id > 1000"], "no events match"),
+        (["--fit", fit_id, "--events", "event_id = = 1"], "bad event filter"),
+        (["--fit", fit_id, "--events", "event_id = 1", "--idm-events", "nope = 1"],
+         "bad event filter"),
+    ]
+    for args, message in cases:
+        code, _, err = _run(["--db", str(sim_db), *args], "validate")
+        assert code == 2 and message in err and "Traceback" not in err, (args, err)
+    assert _fingerprint(sim_db) == before
+    missing = tmp_path / "missing.duckdb"
+    code, _, err = _run(["--db", str(missing), "--fit", fit_id, "--events", "true"],
+                        "validate")
+    assert code == 2 and "does not exist" in err and not missing.exists()
+    code, _, err = _run(["--db", str(sim_db), "--ds", "-1"])
+    assert code == 2 and "--ds" in err
+    code, _, err = _run(["--db", str(sim_db), "--preview", "psychic"])
+    assert code == 2 and "preview" in err
+    assert _fingerprint(sim_db) == before
+
+
+def test_refine_stores_its_own_fit_next_to_the_irl_start(sim_db: Path) -> None:
+    code, out, err = _run(["--db", str(sim_db), "--refine", "--refine-evals", "3", "--json",
+                           "--max-replay-steps", "20"])
+    assert code == 0, err
+    doc = json.loads(out)
+    base = doc["base_fit"]
+    assert doc["method"].startswith("maxent-irl-laplace + trajectory")
+    assert base["method"].startswith("maxent-irl-laplace (") and base["fit_id"] != doc["fit_id"]
+    assert doc["refine"]["train_replay_rmse_final_m"] <= doc["refine"][
+        "train_replay_rmse_start_m"]
+    with Store(sim_db, read_only=True) as store:
+        rows = store.query("SELECT fit_id, method, ds_m, tau_h_s, options FROM irl_fits")
+    assert len(rows) == 2
+    refined = rows[rows["fit_id"] == doc["fit_id"]].iloc[0]
+    assert json.loads(refined["options"])["base_fit_id"] == base["fit_id"]
+    assert refined["ds_m"] == pytest.approx(doc["ds_m"])
+    newest = load_fit(sim_db, None)
+    assert newest is not None and newest.ds_m == pytest.approx(doc["ds_m"])
+
+
+def test_cv_reports_the_ratio_spread_and_stores_nothing(sim_db: Path) -> None:
+    before = _fingerprint(sim_db)
+    code, out, err = _run(["--db", str(sim_db), "--cv", "3", "--json"])
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["k"] == 3 and len(doc["folds"]) == 3
+    assert sum(f["n_events"] for f in doc["folds"]) == 6
+    ratios = [f["ratio"] for f in doc["folds"]]
+    assert doc["ratio_mean"] == pytest.approx(float(np.mean(ratios)))
+    assert doc["ratio_std"] == pytest.approx(float(np.std(ratios, ddof=1)))
+    assert _fingerprint(sim_db) == before
+    code, _, err = _run(["--db", str(sim_db), "--cv", "1"])
+    assert code == 2 and "--cv" in err

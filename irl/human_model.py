@@ -1,0 +1,303 @@
+"""The fitted human model: d_s and tau_H, the max-entropy IRL weights, and optionally the
+trajectory-level stage (refine.py); K-fold cross-validation of the whole recipe over events.
+
+d_s and tau_H (DESIGN.md, IRL) are estimated from the training events unless pinned:
+
+- d_s (``DS_ESTIMATOR``, default ``percentile``): the ``DS_PERCENTILE``-th percentile of the
+  training gaps, floored at ``DS_FLOOR_M``. d_s is the human's hard floor d_H >= d_s in the
+  QP (eq. 19), so it must sit at the bottom of the observed gaps: with Table I's 5 m, 14% of
+  the I-80 training gaps lie below the floor. ``table-i`` keeps 5 m.
+- tau_H (``TAU_ESTIMATOR``, default ``median-line``): with d_s fixed, the median over the
+  samples faster than 5 m/s of (gap - d_s) / speed: the desired gap d_s + tau_H v of f_rd then
+  runs through the middle of the observed (speed, gap) cloud, which is where an |.| penalty
+  puts it. ``percentile`` is issue 5's estimator (the 5th percentile of gap / speed,
+  ``fit.estimate_tau_h``).
+
+The likelihood ignores the human's constraints (likelihood.py): at a window where a bound of
+eq. 19 is active the demonstrated inputs are not a stationary point of the cost, and the
+Laplace gradient term then reads the multiplier as irrationality. ``constraint_windows =
+"drop-active"`` fits only the windows whose demonstrated states keep clear of every bound
+(d_H > d_s, 0 < v_H < v_L, by ``ACTIVE_TOL``), the variant that respects the constraints at the
+price of the windows near them (the stop-and-go ones); bench/irl.py measures it.
+
+The choice was made by the held-out spacing error of the replay on a validation split of the
+TRAINING events (every 5th of the 100 I-80 training pairs); bench/irl.py prints the variants.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+import numpy as np
+
+from ..controllers.model import LongitudinalModel
+from ..controllers.params import DEFAULT_STANDSTILL_GAP_M, HumanWeights
+from .demos import EventSamples, WindowSet, scale_speed_limit, windows_from_events
+from .fit import (
+    TAU_FLOOR_S,
+    TAU_MIN_SPEED_MPS,
+    FitOptions,
+    FitResult,
+    estimate_tau_h,
+    fit_weights,
+    mean_log_likelihood,
+)
+from .refine import RefineOptions, RefineResult, refine_human
+from .validate import IDMCalibration, ReplayOptions, ValidationReport, calibrate_idm, validate
+
+ConstraintWindows = Literal["keep", "drop-active"]
+# A demonstrated sample this close to a bound of eq. 19 counts as "at the constraint".
+ACTIVE_TOL = 0.1
+DsEstimator = Literal["percentile", "table-i"]
+TauEstimator = Literal["median-line", "percentile"]
+DS_ESTIMATOR: DsEstimator = "percentile"
+TAU_ESTIMATOR: TauEstimator = "median-line"
+DS_PERCENTILE = 1.0
+DS_FLOOR_M = 0.5
+
+
+def _pooled(events: Sequence[EventSamples], name: str) -> np.ndarray:
+    if not events:
+        return np.zeros(0)
+    return np.concatenate([np.asarray(getattr(e, name), dtype=float) for e in events])
+
+
+def estimate_ds(events: Sequence[EventSamples], estimator: DsEstimator = DS_ESTIMATOR) -> float:
+    """The human's standstill gap d_s [m] from the demonstrations (module docstring)."""
+    if estimator == "table-i":
+        return DEFAULT_STANDSTILL_GAP_M
+    if estimator != "percentile":
+        raise ValueError(f"unknown d_s estimator {estimator!r}")
+    gaps = _pooled(events, "gap_m")
+    gaps = gaps[np.isfinite(gaps)]
+    if gaps.size == 0:
+        raise ValueError("cannot estimate d_s: the events have no finite gaps")
+    return max(float(np.percentile(gaps, DS_PERCENTILE)), DS_FLOOR_M)
+
+
+def estimate_tau(events: Sequence[EventSamples], ds_m: float,
+                 estimator: TauEstimator = TAU_ESTIMATOR) -> float:
+    """tau_H [s] from the demonstrations for a given d_s (module docstring)."""
+    if estimator == "percentile":
+        return estimate_tau_h(events)
+    if estimator != "median-line":
+        raise ValueError(f"unknown tau_H estimator {estimator!r}")
+    gaps, speeds = _pooled(events, "gap_m"), _pooled(events, "speed_mps")
+    ok = np.isfinite(gaps) & np.isfinite(speeds)
+    for threshold in (TAU_MIN_SPEED_MPS, 1.0):
+        keep = ok & (speeds >= threshold)
+        if np.any(keep):
+            return max(float(np.median((gaps[keep] - ds_m) / speeds[keep])), TAU_FLOOR_S)
+    raise ValueError("cannot estimate tau_H: no sample has a speed of at least 1 m/s")
+
+
+@dataclass(frozen=True)
+class HumanFitOptions:
+    """The whole recipe: pins (None: estimate), the estimators, the likelihood's options, the
+    replay settings the human is fitted and validated with, and the trajectory stage
+    (None: the pure max-entropy fit)."""
+
+    tau_h_s: float | None = None
+    ds_m: float | None = None
+    ds_estimator: DsEstimator = DS_ESTIMATOR
+    tau_estimator: TauEstimator = TAU_ESTIMATOR
+    fit: FitOptions = field(default_factory=FitOptions)
+    replay: ReplayOptions = field(default_factory=ReplayOptions)
+    refine: RefineOptions | None = None
+    constraint_windows: ConstraintWindows = "keep"
+
+    def __post_init__(self) -> None:
+        for name in ("tau_h_s", "ds_m"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"HumanFitOptions.{name} must be a positive number, got "
+                                 f"{value!r}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"tau_h_s_pinned": self.tau_h_s, "ds_m_pinned": self.ds_m,
+                "ds_estimator": self.ds_estimator, "tau_estimator": self.tau_estimator,
+                "replay": self.replay.as_dict(), "constraint_windows": self.constraint_windows,
+                "refine": None if self.refine is None else self.refine.as_dict()}
+
+
+@dataclass(frozen=True)
+class HumanFit:
+    """A fitted human: the IRL stage (``irl``, at ``irl_tau_h_s`` / ``irl_ds_m``) and, when
+    asked, the trajectory stage (``refined``). ``weights``, ``tau_h_s`` and ``ds_m`` are the
+    final model (the refined one where there is one)."""
+
+    irl: FitResult
+    irl_ds_m: float
+    ds_estimated: bool
+    tau_estimated: bool
+    refined: RefineResult | None
+    options: HumanFitOptions
+    # Total Laplace log-likelihood of the training windows under the final model (the IRL
+    # optimum's for the pure fit; lower for a refined model, which trades it for replay error).
+    log_likelihood: float = float("nan")
+
+    @property
+    def weights(self) -> HumanWeights:
+        return self.refined.weights if self.refined is not None else self.irl.weights
+
+    @property
+    def tau_h_s(self) -> float:
+        return self.refined.tau_h_s if self.refined is not None else self.irl.tau_h_s
+
+    @property
+    def ds_m(self) -> float:
+        return self.refined.ds_m if self.refined is not None else self.irl_ds_m
+
+    @property
+    def fit_time_s(self) -> float:
+        return self.irl.fit_time_s + (self.refined.refine_time_s if self.refined else 0.0)
+
+
+def active_windows(windows: WindowSet, ds_m: float, *,
+                   model: LongitudinalModel | None = None) -> np.ndarray:
+    """(W,) True where a demonstrated state at k = 1..N is within ``ACTIVE_TOL`` of a bound
+    of eq. 19 (d_H >= d_s, 0 <= v_H <= v_L)."""
+    model = model if model is not None else LongitudinalModel()
+    n = model.horizon
+    flat = windows.x0 @ model.Phi.T + windows.u @ model.Gamma.T \
+        + windows.lead_speed[:, :n] @ model.Lam.T
+    states = flat.reshape(-1, n, 3)
+    gap, speed = states[:, :, 0], states[:, :, 1]
+    near = (gap <= ds_m + ACTIVE_TOL) | (speed <= ACTIVE_TOL) \
+        | (speed >= windows.speed_limit[:, None] - ACTIVE_TOL)
+    return np.asarray(np.any(near, axis=1))
+
+
+def fit_human(train: Sequence[EventSamples], options: HumanFitOptions | None = None
+              ) -> HumanFit:
+    """d_s, tau_H, the IRL weights and (optionally) the trajectory stage on ``train``."""
+    options = options if options is not None else HumanFitOptions()
+    t0 = time.perf_counter()
+    scaled = scale_speed_limit(train, options.replay.speed_limit_scale)
+    ds = options.ds_m if options.ds_m is not None else estimate_ds(train, options.ds_estimator)
+    tau = options.tau_h_s if options.tau_h_s is not None else \
+        estimate_tau(train, ds, options.tau_estimator)
+    windows = windows_from_events(scaled)
+    if options.constraint_windows == "drop-active":
+        windows = windows.subset(~active_windows(windows, ds))
+        if windows.n_windows == 0:
+            raise ValueError("every window touches a constraint: nothing left to fit")
+    irl = fit_weights(windows, tau, options=replace(options.fit, standstill_gap_m=ds))
+    # fit_time_s covers the estimates and the window cutting, not only the optimizer.
+    irl = replace(irl, fit_time_s=time.perf_counter() - t0)
+    refined = None
+    if options.refine is not None:
+        refine_opts = replace(options.refine, replay=options.replay,
+                              fit_tau_h=options.refine.fit_tau_h and options.tau_h_s is None,
+                              fit_ds=options.refine.fit_ds and options.ds_m is None)
+        refined = refine_human(train, irl.weights, tau, ds, options=refine_opts)
+    log_lik = irl.log_likelihood
+    if refined is not None:
+        log_lik = windows.n_windows * mean_log_likelihood(
+            windows, refined.weights, refined.tau_h_s, standstill_gap_m=refined.ds_m,
+            abs_smoothing_m=options.fit.abs_smoothing_m)
+    return HumanFit(irl=irl, irl_ds_m=ds, ds_estimated=options.ds_m is None,
+                    tau_estimated=options.tau_h_s is None, refined=refined, options=options,
+                    log_likelihood=log_lik)
+
+
+def validate_human(fit: HumanFit, train: Sequence[EventSamples],
+                   test: Sequence[EventSamples], *, idm: IDMCalibration | None = None,
+                   workers: int = 1, stage: Literal["final", "irl"] = "final"
+                   ) -> ValidationReport:
+    """Held-out figures of the fitted human (its final model, or its IRL stage)."""
+    if stage == "irl":
+        weights, tau, ds = fit.irl.weights, fit.irl.tau_h_s, fit.irl_ds_m
+    else:
+        weights, tau, ds = fit.weights, fit.tau_h_s, fit.ds_m
+    return validate(weights, tau, train, test, standstill_gap_m=ds,
+                    options=fit.options.replay, idm=idm, workers=workers,
+                    abs_smoothing_m=fit.options.fit.abs_smoothing_m)
+
+
+@dataclass(frozen=True)
+class CrossValidation:
+    """K-fold figures: per fold the held-out report (human vs the fold's calibrated IDM), and
+    the mean and spread (sample standard deviation) of the spacing-RMSE ratio IRL / IDM."""
+
+    k: int
+    folds: tuple[ValidationReport, ...]
+    fit_times_s: tuple[float, ...]
+    fold_event_ids: tuple[tuple[int, ...], ...]
+
+    @property
+    def ratios(self) -> np.ndarray:
+        return np.array([f.ratio for f in self.folds])
+
+    def pooled(self) -> dict[str, float]:
+        """Spacing / speed RMSE over all held-out samples of all folds, and the share of
+        events where the human is better."""
+        out: dict[str, float] = {}
+        for name in ("irl", "idm"):
+            sq_s = sum(getattr(f, f"pooled_{name}").spacing_rmse_m ** 2
+                       * getattr(f, f"pooled_{name}").n_samples for f in self.folds)
+            sq_v = sum(getattr(f, f"pooled_{name}").speed_rmse_mps ** 2
+                       * getattr(f, f"pooled_{name}").n_samples for f in self.folds)
+            n = sum(getattr(f, f"pooled_{name}").n_samples for f in self.folds)
+            out[f"{name}_spacing_rmse_m"] = math.sqrt(sq_s / n)
+            out[f"{name}_speed_rmse_mps"] = math.sqrt(sq_v / n)
+        events = [e for f in self.folds for e in f.per_event]
+        out["share_events_irl_better"] = float(np.mean(
+            [e["irl"]["spacing_rmse_m"] < e["idm"]["spacing_rmse_m"] for e in events]))
+        out["ratio_pooled"] = out["irl_spacing_rmse_m"] / out["idm_spacing_rmse_m"]
+        return out
+
+    def as_dict(self) -> dict[str, Any]:
+        r = self.ratios
+        return {
+            "k": self.k,
+            "ratio_mean": float(np.mean(r)),
+            "ratio_std": float(np.std(r, ddof=1)) if r.size > 1 else 0.0,
+            "ratio_min": float(np.min(r)), "ratio_max": float(np.max(r)),
+            "pooled": self.pooled(),
+            "n_collisions": sum(f.n_collisions for f in self.folds),
+            "folds": [{"fold": i, "n_events": f.n_events, "ratio": f.ratio,
+                       "share_events_irl_better": f.share_better,
+                       "irl": f.pooled_irl.as_dict(), "idm": f.pooled_idm.as_dict(),
+                       "n_collisions": f.n_collisions, "fit_time_s": t,
+                       "event_ids": list(ids)}
+                      for i, (f, t, ids) in enumerate(zip(self.folds, self.fit_times_s,
+                                                          self.fold_event_ids, strict=True))],
+        }
+
+
+def fold_of(event_ids: Sequence[int], k: int) -> list[int]:
+    """Fold index of each event: position in event_id order modulo k (deterministic)."""
+    order = np.argsort(np.asarray(event_ids), kind="stable")
+    fold = np.empty(len(event_ids), dtype=int)
+    fold[order] = np.arange(len(event_ids)) % k
+    return fold.tolist()
+
+
+def cross_validate(events: Sequence[EventSamples], k: int,
+                   options: HumanFitOptions | None = None, *, workers: int = 1
+                   ) -> CrossValidation:
+    """K-fold CV over events: for each fold, fit the human (and calibrate the IDM) on the other
+    folds and replay both on the fold."""
+    if not isinstance(k, int) or k < 2:
+        raise ValueError(f"K-fold cross-validation needs K >= 2, got {k!r}")
+    if len(events) < k:
+        raise ValueError(f"{k}-fold cross-validation needs at least {k} events, got "
+                         f"{len(events)}")
+    options = options if options is not None else HumanFitOptions()
+    fold = fold_of([e.event_id for e in events], k)
+    reports, times, ids = [], [], []
+    for i in range(k):
+        test = [e for e, f in zip(events, fold, strict=True) if f == i]
+        train = [e for e, f in zip(events, fold, strict=True) if f != i]
+        fit = fit_human(train, options)
+        idm = calibrate_idm(train)
+        reports.append(validate_human(fit, train, test, idm=idm, workers=workers))
+        times.append(fit.fit_time_s)
+        ids.append(tuple(e.event_id for e in test))
+    return CrossValidation(k=k, folds=tuple(reports), fit_times_s=tuple(times),
+                           fold_event_ids=tuple(ids))
