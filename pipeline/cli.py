@@ -1,10 +1,34 @@
-"""The `socialav` command line: each command parses, calls one library function, prints."""
+"""The `socialav` command line: each command parses, calls one library function, prints.
+
+Error discipline (issue 13, ``cmd_common.user_errors``): bad input or options exit 2 with one
+line on stderr; an internal failure exits 1 with one line (the traceback only with the global
+``--debug``); Ctrl-C exits 130 with one line, also while the commands are still being imported.
+"""
 
 from __future__ import annotations
 
-import typer
+import sys
 
-from . import cmd_evaluate, cmd_fit_irl, cmd_ingest, cmd_pipeline, cmd_report
+try:
+    import typer
+
+    from socialav import __version__
+
+    from . import (
+        cmd_common,
+        cmd_evaluate,
+        cmd_export,
+        cmd_fit_irl,
+        cmd_ingest,
+        cmd_list,
+        cmd_pipeline,
+        cmd_report,
+        cmd_validate,
+    )
+    from .cmd_common import EXIT_INTERNAL, EXIT_INTERRUPTED, one_line, set_debug
+except KeyboardInterrupt:  # Ctrl-C during start-up (the imports take about a second)
+    print("interrupted (Ctrl-C) during start-up", file=sys.stderr)
+    raise SystemExit(130) from None
 
 app = typer.Typer(
     name="socialav",
@@ -12,15 +36,46 @@ app = typer.Typer(
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,   # help texts keep their units in brackets ("[s]", "[m]")
 )
 
 cmd_ingest.register(app)
 cmd_fit_irl.register(app)
+cmd_validate.register(app)
 cmd_evaluate.register(app)
 cmd_pipeline.register(app)
 cmd_report.register(app)
+cmd_export.register(app)
+cmd_list.register(app)
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"socialav {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                 help="Print the version and exit."),
+    debug: bool = typer.Option(False, "--debug",
+                               help="Show the traceback of an internal error."),
+) -> None:
+    """Socially compatible AV control in mixed traffic (Ozkan & Ma): ingest, fit, evaluate."""
+    set_debug(debug)
 
 
 def main() -> None:
     """Console-script entry point."""
-    app()
+    try:
+        app()
+    except KeyboardInterrupt:  # outside a command's user_errors block (parsing, printing)
+        print("interrupted (Ctrl-C)", file=sys.stderr)
+        raise SystemExit(EXIT_INTERRUPTED) from None
+    except Exception as exc:  # the same discipline outside user_errors (printing the result)
+        if cmd_common.DEBUG:
+            raise
+        print(f"internal error: {type(exc).__name__}: {one_line(str(exc))} (this is a bug in "
+              "socialav; run with `socialav --debug ...` for the traceback)", file=sys.stderr)
+        raise SystemExit(EXIT_INTERNAL) from None

@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import time
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stdout
 from pathlib import Path
 from typing import Annotated, Any
 
@@ -26,14 +27,51 @@ PLAIN_INTERVAL_S = 5.0
 DbOption = Annotated[Path, typer.Option("--db", help="DuckDB database file.")]
 
 
+# Set by the app's global ``--debug`` option (cli.py): internal failures then re-raise with
+# their traceback instead of the one-line message.
+DEBUG = False
+EXIT_INTERNAL = 1
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, what a shell reports for Ctrl-C
+
+
+def set_debug(on: bool) -> None:
+    global DEBUG
+    DEBUG = on
+
+
+def one_line(text: str) -> str:
+    """The first non-blank line of a message (a one-line error never spills a traceback)."""
+    for line in str(text).splitlines():
+        if line.strip():
+            return line.strip()
+    return ""
+
+
 @contextmanager
 def user_errors() -> Iterator[None]:
-    """A ``SocialAVError`` becomes one line on stderr and its exit code (no traceback)."""
+    """The CLI's one error discipline (issue 13), one line on stderr each:
+
+    - a ``SocialAVError`` (bad input or option: names the file or option and the problem)
+      exits with its code (2);
+    - Ctrl-C exits 130 ("interrupted");
+    - anything else is an internal failure: exit 1, with the traceback only under ``--debug``.
+    """
     try:
         yield
     except SocialAVError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        typer.echo(f"error: {one_line(str(exc))}", err=True)
         raise typer.Exit(exc.exit_code) from None
+    except KeyboardInterrupt:
+        typer.echo("interrupted (Ctrl-C)", err=True)
+        raise typer.Exit(EXIT_INTERRUPTED) from None
+    except (typer.Exit, typer.Abort):
+        raise
+    except Exception as exc:
+        if DEBUG:
+            raise
+        typer.echo(f"internal error: {type(exc).__name__}: {one_line(str(exc))} (this is a bug "
+                   "in socialav; run with `socialav --debug ...` for the traceback)", err=True)
+        raise typer.Exit(EXIT_INTERNAL) from None
 
 
 class ProgressPrinter:
@@ -71,14 +109,38 @@ class ProgressPrinter:
 
 
 @contextmanager
-def stderr_progress(label: str) -> Iterator[ProgressPrinter]:
-    """A ``ProgressPrinter`` for the duration of one command (the bar is removed after)."""
-    printer = ProgressPrinter(label)
-    if printer._bar is None:
-        yield printer
+def stdout_to_stderr() -> Iterator[None]:
+    """While the library works, stdout is stderr, at the Python and the file-descriptor level:
+    solver C code (OSQP prints "Polishing not needed ...") must not mix into a ``--json``
+    document, which goes to stdout afterwards. Worker processes started inside inherit it."""
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no real stdout (an embedding host): Python-level only
+        with redirect_stdout(sys.stderr):
+            yield
         return
-    with printer._bar:
-        yield printer
+    try:
+        os.dup2(2, 1)
+        with redirect_stdout(sys.stderr):
+            yield
+    finally:
+        sys.stderr.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
+@contextmanager
+def stderr_progress(label: str) -> Iterator[ProgressPrinter]:
+    """A ``ProgressPrinter`` for the duration of one command (the bar is removed after); stdout
+    is kept clean meanwhile (``stdout_to_stderr``)."""
+    printer = ProgressPrinter(label)
+    with stdout_to_stderr():
+        if printer._bar is None:
+            yield printer
+            return
+        with printer._bar:
+            yield printer
 
 
 def finite_json(obj: Any) -> Any:

@@ -20,6 +20,10 @@ class InputError(SocialAVError):
     """Bad input data: a malformed, truncated, empty or inconsistent file."""
 
 
+class DatabaseInUseError(InputError):
+    """The database file is locked by another process (DuckDB: one writer per file)."""
+
+
 class NotYetError(SocialAVError):
     """A command that exists in the CLI but whose implementation has not landed yet."""
 

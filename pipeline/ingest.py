@@ -11,6 +11,10 @@ What lands where: ``sources`` (one row per input, with the ingest summary as JSO
 for NGSIM events, whose follower is ``follower_id`` (unique within a source and its
 ``period``/``location``). ``events.split`` is the pairs manifest's train/test split, NULL
 elsewhere.
+
+The database's folder is created when it does not exist (as ``run-all`` does); a database file
+that this call created is removed again when the call fails, so a failed first ingest leaves
+nothing behind. The store refuses files that are not socialav databases (``Store``).
 """
 
 from __future__ import annotations
@@ -28,7 +32,7 @@ from .adapters import ngsim_pairs, ngsim_raw, sim_demos
 from .adapters.base import AdapterOutput, first_line
 from .errors import InputError
 from .progress import Progress, no_progress
-from .store import DEFAULT_DB, TABLES, Store
+from .store import DEFAULT_DB, Store
 
 FORMATS = ("auto", "ngsim-raw", "ngsim-pairs", "sim-demos")
 _LOADERS: dict[str, Callable[..., AdapterOutput]] = {
@@ -100,14 +104,11 @@ def source_sha256(path: Path, kind: str) -> str:
         return ngsim_pairs.sha256(path)
     if path.is_dir():
         raise InputError(f"is a folder; only ngsim-pairs reads folders, not {kind}", path)
-    digest = hashlib.sha256()
     try:
         with open(path, "rb") as handle:
-            for block in iter(lambda: handle.read(1 << 20), b""):
-                digest.update(block)
+            return hashlib.file_digest(handle, "sha256").hexdigest()
     except OSError as exc:
         raise InputError(f"cannot read: {exc.strerror or exc}", path) from exc
-    return digest.hexdigest()
 
 
 def _check_path(path: Path) -> None:
@@ -142,65 +143,75 @@ def ingest(
         else:
             kinds.append((fmt, f"{fmt} (forced by --format)"))
     hashes = [source_sha256(p, k) for p, (k, _) in zip(resolved, kinds, strict=True)]
+    db_path = Path(db)
+    if db_path.parent.exists() and not db_path.parent.is_dir():
+        raise InputError("the folder of the database is a file", db_path.parent)
+    db_path.parent.mkdir(parents=True, exist_ok=True)
+    store = Store(db_path)
+    try:
+        with store:
+            return _ingest_into(store, resolved, kinds, hashes, fmt=fmt,
+                                min_event_s=min_event_s, progress=progress)
+    except BaseException:
+        if store.created:
+            for leftover in (db_path, db_path.with_name(db_path.name + ".wal")):
+                leftover.unlink(missing_ok=True)
+        raise
+
+
+def _ingest_into(
+    store: Store, resolved: list[Path], kinds: list[tuple[str, str]], hashes: list[str], *,
+    fmt: str, min_event_s: float, progress: Progress,
+) -> IngestReport:
     report = progress
-
-    with Store(db) as store:
-        outputs: list[AdapterOutput | None] = []
-        seen: dict[str, int] = {}
-        for i, (path, (kind, _), sha) in enumerate(zip(resolved, kinds, hashes, strict=True)):
-            if store.source_by_sha(sha) is not None or sha in seen:
-                outputs.append(None)
-                continue
-            seen[sha] = i
-            outputs.append(
-                _LOADERS[kind](
-                    path,
-                    min_event_s=min_event_s,
-                    progress=lambda stage, f, _n=path.name: report(f"{_n}: {stage}", f),
-                )
+    db = store.path
+    outputs: list[AdapterOutput | None] = []
+    seen: dict[str, int] = {}
+    for i, (path, (kind, _), sha) in enumerate(zip(resolved, kinds, hashes, strict=True)):
+        if store.source_by_sha(sha) is not None or sha in seen:
+            outputs.append(None)
+            continue
+        seen[sha] = i
+        outputs.append(
+            _LOADERS[kind](
+                path,
+                min_event_s=min_event_s,
+                progress=lambda stage, f, _n=path.name: report(f"{_n}: {stage}", f),
             )
+        )
 
-        results: list[SourceReport] = []
-        with store.transaction():
-            for path, (kind, recognized), sha, out in zip(
-                resolved, kinds, hashes, outputs, strict=True
-            ):
-                if out is None:
-                    # Already in the store, or a repeat of a file written just above.
-                    existing = store.source_by_sha(sha) or {}
-                    n_events = store.fetch_one(
-                        "SELECT count(*) FROM events WHERE source_id = ?",
-                        [int(existing.get("source_id", 0))],
-                    )
-                    results.append(
-                        SourceReport(
-                            path=str(path), kind=kind, recognized=recognized, sha256=sha,
-                            status="unchanged", source_id=int(existing.get("source_id", 0)),
-                            n_rows=int(existing.get("n_rows", 0)),
-                            n_events=int(n_events[0]) if n_events else 0,
-                            summary=json.loads(existing.get("summary") or "{}"),
-                        )
-                    )
-                    continue
-                report(f"{path.name}: writing", 0.95)
-                source_id = _write(store, path, kind, sha, out, fmt=fmt, min_event_s=min_event_s)
+    results: list[SourceReport] = []
+    with store.transaction():
+        for path, (kind, recognized), sha, out in zip(
+            resolved, kinds, hashes, outputs, strict=True
+        ):
+            if out is None:
+                # Already in the store, or a repeat of a file written just above.
+                existing = store.source_by_sha(sha) or {}
+                n_events = store.fetch_one(
+                    "SELECT count(*) FROM events WHERE source_id = ?",
+                    [int(existing.get("source_id", 0))],
+                )
                 results.append(
                     SourceReport(
-                        path=str(path), kind=kind, recognized=out.recognized, sha256=sha,
-                        status="ingested", source_id=source_id, n_rows=out.n_rows,
-                        n_events=len(out.events), summary=out.summary,
+                        path=str(path), kind=kind, recognized=recognized, sha256=sha,
+                        status="unchanged", source_id=int(existing.get("source_id", 0)),
+                        n_rows=int(existing.get("n_rows", 0)),
+                        n_events=int(n_events[0]) if n_events else 0,
+                        summary=json.loads(existing.get("summary") or "{}"),
                     )
                 )
+                continue
+            report(f"{path.name}: writing", 0.95)
+            source_id = _write(store, path, kind, sha, out, fmt=fmt, min_event_s=min_event_s)
+            results.append(
+                SourceReport(
+                    path=str(path), kind=kind, recognized=out.recognized, sha256=sha,
+                    status="ingested", source_id=source_id, n_rows=out.n_rows,
+                    n_events=len(out.events), summary=out.summary,
+                )
+            )
     return IngestReport(db_path=str(db), sources=tuple(results))
-
-
-def _table_columns(table: str) -> list[str]:
-    names = []
-    for line in TABLES[table].split(","):
-        token = line.strip().split()
-        if token and token[0] != "PRIMARY":
-            names.append(token[0])
-    return names
 
 
 def _write(
@@ -220,7 +231,7 @@ def _write(
     events = out.events.copy()
     events["event_id"] = events["event"] + first_event
     events["source_id"] = source_id
-    store.insert_frame("events", events[[c for c in _table_columns("events")
+    store.insert_frame("events", events[[c for c in store.columns("events")
                                          if c in events.columns]])
     samples = out.samples
     samples = samples.assign(event_id=samples["event"] + first_event).drop(columns="event")

@@ -17,14 +17,23 @@
   with replacement; the generator is passed in, seeded by default).
 - ``report.md``: all tables in Markdown, with a line for each table that has no data.
 
-Only the newest run of each (scenario, svo) pair is used (``runs.created_at``, then insertion
-order). Angles are matched to 1e-6 rad. Missing data never raises: the table says what is missing.
+A report covers ONE sweep (one ``evaluate``: ``sweeps`` / ``runs.sweep_id``), the newest unless
+``sweep_id`` names one, and never pairs runs of different sweeps (so never of different fits or
+step limits). ``report.md`` opens with what the sweep was: its id, fit id and the human model's
+weights, the AV's and HV0's models, the step limit, the engine, and where its NGSIM leaders came
+from (the ingested source files of their events). Angles are matched to 1e-6 rad.
+
+The folder holds only what this report wrote: the files a report owns (``REPORT_FILES``) that
+this report does not write are removed; other files in the folder are left alone. Missing data
+never raises: the table says what is missing. p-values are printed in scientific notation and
+the per-leader rows of Table III are sorted by event id (numerically).
 """
 
 from __future__ import annotations
 
+import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +50,9 @@ COMMUTE = "commute"
 FOLLOWERS = ("AV", "HV0", "HV1", "HV2", "HV3")
 DEFAULT_SEED = 20240413
 DEFAULT_N_BOOT = 5000
+# Every file a report may write; the ones a report does not write this time are removed.
+REPORT_FILES = ("report.md", "table2.csv", "fig3_speed.png", "fig4_gap.png", "fig5.csv",
+                "fig5_traffic.png", "table3.csv", "table3_events.csv")
 
 
 @dataclass(frozen=True)
@@ -51,6 +63,8 @@ class ReportOutputs:
     files: tuple[Path, ...]
     missing: tuple[str, ...]
     markdown: Path
+    sweep_id: str | None = None
+    removed: tuple[Path, ...] = field(default=())
 
 
 def pct(new: float, base: float) -> float:
@@ -60,13 +74,62 @@ def pct(new: float, base: float) -> float:
     return 100.0 * (new - base) / base
 
 
-def latest_runs(store: Store) -> pd.DataFrame:
-    """The newest run of each (scenario, svo), with its traffic means, one row per run."""
+@dataclass(frozen=True)
+class SweepInfo:
+    """The ``sweeps`` row a report covers, with what it was run with."""
+
+    sweep_id: str
+    created_at: str
+    fit_id: str | None
+    av_model: str | None
+    hv0_model: str | None
+    max_steps: int | None
+    engine: str | None
+    n_runs: int | None
+    options: dict[str, object]
+
+
+def choose_sweep(store: Store, sweep_id: str | None = None) -> SweepInfo | None:
+    """The sweep ``sweep_id`` (an InputError if there is none), or the newest; None when the
+    database holds no sweep."""
+    sql = ("SELECT sweep_id, created_at, fit_id, av_model, hv0_model, max_steps, engine, "
+           "n_runs, options FROM sweeps")
+    if sweep_id is not None:
+        rows = store.con.execute(sql + " WHERE sweep_id = ?", [sweep_id]).fetchall()
+        if not rows:
+            known = [r[0] for r in store.con.execute(
+                "SELECT sweep_id FROM sweeps ORDER BY created_at DESC LIMIT 3").fetchall()]
+            raise InputError(f"--sweep: no sweep {sweep_id!r} in the database (newest: "
+                             f"{', '.join(known) or 'none'})", store.path)
+    else:
+        rows = store.con.execute(sql + " ORDER BY created_at DESC, rowid DESC LIMIT 1"
+                                 ).fetchall()
+        if not rows:
+            return None
+    r = rows[0]
+    try:
+        options = json.loads(r[8]) if r[8] else {}
+    except (TypeError, ValueError):
+        options = {}
+    return SweepInfo(sweep_id=str(r[0]), created_at=str(r[1]), fit_id=r[2], av_model=r[3],
+                     hv0_model=r[4], max_steps=None if r[5] is None else int(r[5]),
+                     engine=r[6], n_runs=None if r[7] is None else int(r[7]),
+                     options=options if isinstance(options, dict) else {})
+
+
+def sweep_runs(store: Store, sweep_id: str) -> pd.DataFrame:
+    """The runs of one sweep with their traffic means, one row per (scenario, svo). A sweep
+    runs each pair once; should one hold a repeat, the newest run of the pair is kept."""
     runs = store.query("""
         SELECT run_id, scenario, svo, fit_id, rrd_path, created_at FROM (
             SELECT r.*, row_number() OVER (
                 PARTITION BY scenario, round(svo, 6) ORDER BY created_at DESC, rowid DESC) AS rn
-            FROM runs r) WHERE rn = 1 ORDER BY scenario, svo""")
+            FROM runs r WHERE sweep_id = ?) WHERE rn = 1 ORDER BY scenario, svo""", [sweep_id])
+    fits = {None if pd.isna(f) else str(f) for f in runs["fit_id"]}
+    if len(fits) > 1:
+        raise InputError(f"sweep {sweep_id} holds runs of {len(fits)} different fits "
+                         f"({', '.join(sorted(str(f) for f in fits))}); refusing to pair them",
+                         store.path)
     if runs.empty:
         return runs.assign(traffic_mean_gap_m=[], traffic_mean_time_headway_s=[])
     metrics = run_metrics(store, list(runs["run_id"]))
@@ -75,6 +138,31 @@ def latest_runs(store: Store) -> pd.DataFrame:
                .rename(columns={"mean_gap_m": "traffic_mean_gap_m",
                                 "mean_time_headway_s": "traffic_mean_time_headway_s"}))
     return runs.merge(traffic, left_on="run_id", right_index=True, how="left")
+
+
+def leader_sources(store: Store, runs: pd.DataFrame) -> list[str]:
+    """Where the sweep's NGSIM leaders came from: per ingested source, how many leaders."""
+    found = (_event_id(s) for s in runs["scenario"] if str(s).startswith("ngsim:"))
+    ids = sorted({i for i in found if i is not None})
+    if not ids:
+        return []
+    frame = store.query(
+        "SELECT e.event_id, s.path, s.kind, s.sha256 FROM events e "
+        "JOIN sources s USING (source_id) WHERE e.event_id IN (SELECT unnest(?::BIGINT[]))",
+        [ids])
+    lines = [f"{len(g)} leader(s) from `{path}` ({kind}, sha256 {str(sha)[:12]})"
+             for (path, kind, sha), g in frame.groupby(["path", "kind", "sha256"])]
+    unknown = len(set(ids) - set(int(e) for e in frame["event_id"]))
+    if unknown:
+        lines.append(f"{unknown} leader(s) whose event is no longer in the database")
+    return lines
+
+
+def _event_id(scenario: str) -> int | None:
+    try:
+        return int(str(scenario).split(":", 1)[1])
+    except (IndexError, ValueError):
+        return None
 
 
 def run_metrics(store: Store, run_ids: list[str]) -> pd.DataFrame:
@@ -202,6 +290,7 @@ def table3_events(runs: pd.DataFrame) -> pd.DataFrame:
             continue
         rows.append({
             "scenario": scenario,
+            "event_id": _event_id(str(scenario)),
             "gap_egoistic_m": ego["traffic_mean_gap_m"],
             "gap_prosocial_m": pro["traffic_mean_gap_m"],
             "gap_difference_pct": pct(pro["traffic_mean_gap_m"], ego["traffic_mean_gap_m"]),
@@ -210,14 +299,20 @@ def table3_events(runs: pd.DataFrame) -> pd.DataFrame:
             "headway_difference_pct": pct(pro["traffic_mean_time_headway_s"],
                                           ego["traffic_mean_time_headway_s"]),
         })
-    return pd.DataFrame(rows)
+    if not rows:
+        return pd.DataFrame(rows)
+    out = pd.DataFrame(rows)
+    out["_key"] = out["event_id"].fillna(-1)
+    out = out.sort_values(["_key", "scenario"], kind="stable").drop(columns="_key")
+    out["event_id"] = out["event_id"].astype("Int64")
+    return out.reset_index(drop=True)
 
 
 def paired_stats(ego: np.ndarray, pro: np.ndarray, rng: np.random.Generator,
                  n_boot: int = DEFAULT_N_BOOT) -> dict[str, float]:
     """Paired summary of pro vs ego over leaders: means, % difference of the means, the
     Wilcoxon signed-rank test on pro - ego, and a percentile bootstrap 95% CI of the %."""
-    from scipy.stats import wilcoxon
+    from scipy.stats import bootstrap, wilcoxon
 
     ok = np.isfinite(ego) & np.isfinite(pro)
     ego, pro = ego[ok], pro[ok]
@@ -235,15 +330,16 @@ def paired_stats(ego: np.ndarray, pro: np.ndarray, rng: np.random.Generator,
         res = wilcoxon(pro, ego, zero_method="wilcox", alternative="two-sided")
         out["wilcoxon_statistic"] = float(res.statistic)
         out["wilcoxon_p"] = float(res.pvalue)
-    if n >= 2:
-        idx = rng.integers(0, n, size=(n_boot, n))
-        e_b, p_b = ego[idx].mean(axis=1), pro[idx].mean(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            boot = 100.0 * (p_b - e_b) / e_b
-        boot = boot[np.isfinite(boot)]
-        if boot.size:
-            out["ci95_low_pct"], out["ci95_high_pct"] = (float(q) for q in
-                                                         np.percentile(boot, [2.5, 97.5]))
+    if n >= 2 and np.any(diff != 0):
+        def pct_of_means(p_s: np.ndarray, e_s: np.ndarray, axis: int = -1) -> np.ndarray:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                return 100.0 * (p_s.mean(axis=axis) - e_s.mean(axis=axis)) / e_s.mean(axis=axis)
+
+        ci = bootstrap((pro, ego), pct_of_means, paired=True, vectorized=True,
+                       n_resamples=n_boot, method="percentile", confidence_level=0.95,
+                       rng=rng).confidence_interval
+        if math.isfinite(ci.low) and math.isfinite(ci.high):
+            out["ci95_low_pct"], out["ci95_high_pct"] = float(ci.low), float(ci.high)
     return out
 
 
@@ -265,7 +361,8 @@ def table3(events: pd.DataFrame, rng: np.random.Generator, n_boot: int = DEFAULT
 
 
 # -- Markdown -------------------------------------------------------------------------------
-def _md(df: pd.DataFrame, digits: int = 3) -> str:
+def markdown_table(df: pd.DataFrame, digits: int = 3) -> str:
+    """A Markdown table; p-values (columns ending ``_p``) in scientific notation."""
     cols = list(df.columns)
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for _, row in df.iterrows():
@@ -273,32 +370,83 @@ def _md(df: pd.DataFrame, digits: int = 3) -> str:
         for c in cols:
             v = row[c]
             if isinstance(v, float | np.floating):
-                cells.append("n/a" if not math.isfinite(float(v)) else f"{float(v):.{digits}f}")
+                if not math.isfinite(float(v)):
+                    cells.append("n/a")
+                elif c.endswith("_p"):  # a p-value: 2.4e-07, never 0.0000
+                    cells.append(f"{float(v):.2e}")
+                else:
+                    cells.append(f"{float(v):.{digits}f}")
             else:
                 cells.append(str(v))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def write_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generator | None = None,
-                 n_boot: int = DEFAULT_N_BOOT, progress: Progress = no_progress
-                 ) -> ReportOutputs:
-    """Write the tables (Markdown + CSV) and figures of the stored runs into ``out_dir``
-    (the library side of ``socialav report``)."""
+def _sweep_lines(store: Store, sweep: SweepInfo, runs: pd.DataFrame) -> list[str]:
+    """The opening of report.md: which sweep, and what it was run with."""
+    human = sweep.options.get("human")
+    weights = human.get("weights") if isinstance(human, dict) else None
+    if isinstance(weights, dict) and weights:
+        w = ", ".join(f"{k} {float(v):.4g}" for k, v in weights.items()
+                      if isinstance(v, int | float))
+        extra = [f"{k} {float(human[k]):.4g}" for k in ("tau_h_s", "ds_m")
+                 if isinstance(human, dict) and isinstance(human.get(k), int | float)]
+        w = ", ".join([w, *extra])
+    else:
+        w = "not recorded"
+    steps = ("none (full profiles)" if sweep.max_steps is None else
+             f"{sweep.max_steps} steps (truncated profiles: a smoke run, not a result)")
+    lines = [
+        f"Sweep: `{sweep.sweep_id}` (created {sweep.created_at}; {len(runs)} run(s) used of "
+        f"{sweep.n_runs if sweep.n_runs is not None else '?'} stored). Other sweeps are not "
+        "used: `socialav report --sweep ID` reports another one.",
+        "",
+        f"- fit: {sweep.fit_id or 'none (the documented default weights)'}",
+        f"- human model weights: {w}",
+        f"- AV's model: {sweep.av_model or 'n/a'}; HV0's model: {sweep.hv0_model or 'n/a'}",
+        f"- step limit: {steps}",
+        f"- engine: {sweep.engine or 'n/a'}",
+    ]
+    sources = leader_sources(store, runs)
+    lines.append("- NGSIM leaders: " + ("; ".join(sources) if sources else "none in this sweep"))
+    return [*lines, ""]
+
+
+def write_report(db: Path | str, out_dir: Path | str, *, sweep_id: str | None = None,
+                 rng: np.random.Generator | None = None, n_boot: int = DEFAULT_N_BOOT,
+                 progress: Progress = no_progress) -> ReportOutputs:
+    """Write the tables (Markdown + CSV) and figures of one sweep (default: the newest) into
+    ``out_dir`` (the library side of ``socialav report``); see the module docstring."""
     db = Path(db)
     if not db.exists():
         raise InputError("database does not exist (run `socialav evaluate` first)", db)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise InputError("--out: is an existing file, not a folder", out)
+    if n_boot < 1:
+        raise InputError(f"--n-boot must be at least 1, got {n_boot}")
     rng = rng if rng is not None else np.random.default_rng(DEFAULT_SEED)
     files: list[Path] = []
     missing: list[str] = []
-    md = ["# socialav report", "", f"Database: `{db}`. The newest run of each (scenario, phi) "
-          "is used; % difference = 100 (prosocial - egoistic) / egoistic.", ""]
+    md = ["# socialav report", "", f"Database: `{db}`. % difference = 100 (prosocial - "
+          "egoistic) / egoistic.", ""]
     progress("reading runs", 0.0)
     with Store(db, read_only=True) as store:
-        runs = latest_runs(store)
-        md += [f"Runs used: {len(runs)}.", ""]
+        sweep = choose_sweep(store, sweep_id)
+        if sweep is None:
+            runs = sweep_runs(store, "")
+            md += ["No sweep in the database (run `socialav evaluate`): nothing to report.", ""]
+        else:
+            runs = sweep_runs(store, sweep.sweep_id)
+            md += _sweep_lines(store, sweep, runs)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise InputError(f"--out: cannot create the folder: {exc.strerror or exc}",
+                             out) from exc
+        removed = tuple(out / name for name in REPORT_FILES if (out / name).exists())
+        for path in removed:
+            path.unlink()
 
         md += ["## Table II: commute, egoistic (phi = 0) vs prosocial (phi = pi/4)", ""]
         t2, why = table2(store, runs)
@@ -308,7 +456,7 @@ def write_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
         else:
             files.append(out / "table2.csv")
             t2.to_csv(files[-1], index=False)
-            md += [_md(t2), ""]
+            md += [markdown_table(t2), ""]
 
         progress("Fig. 3-4", 0.3)
         md += ["## Fig. 3-4: commute speed and gap profiles", ""]
@@ -329,7 +477,7 @@ def write_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
         files.append(out / "fig5.csv")
         f5.to_csv(files[-1], index=False)
         files.append(figure5(f5, out))
-        md += [_md(f5), "", f"![fig5]({files[-1].name})", ""]
+        md += [markdown_table(f5), "", f"![fig5]({files[-1].name})", ""]
 
     progress("Table III", 0.7)
     md += ["## Table III: NGSIM leaders, prosocial vs egoistic", ""]
@@ -346,12 +494,13 @@ def write_report(db: Path | str, out_dir: Path | str, *, rng: np.random.Generato
         ev.to_csv(files[-1], index=False)
         md += [f"Paired over {len(ev)} leaders; Wilcoxon signed-rank (two-sided) on prosocial - "
                f"egoistic; bootstrap 95% CI of the % difference of the means ({n_boot} "
-               "resamples of the leaders).", "", _md(t3, 4), "", "Per leader:", "",
-               _md(ev), ""]
+               "resamples of the leaders).", "", markdown_table(t3, 4), "",
+               "Per leader (by event id):", "", markdown_table(ev), ""]
 
     markdown = out / "report.md"
     markdown.write_text("\n".join(md))
     files.append(markdown)
     progress("report written", 1.0)
     return ReportOutputs(out_dir=out, files=tuple(files), missing=tuple(missing),
-                         markdown=markdown)
+                         markdown=markdown, sweep_id=None if sweep is None else sweep.sweep_id,
+                         removed=tuple(p for p in removed if p not in files))

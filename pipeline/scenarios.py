@@ -15,6 +15,7 @@ the jerk stays bounded (checked by ``check_drivable``).
 
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,12 +23,15 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .adapters.base import read_bytes
 from .errors import InputError
 from .store import Store
 
 DT_S = 0.1
 MAX_ACCEL_MPS2 = 2.5
 MAX_JERK_MPS3 = 3.0
+MAX_PV_SPEED_MPS = 100.0  # 360 km/h: a PV profile above it is a unit or corruption error
+MAX_PROFILE_STEPS = 10_000_000  # about 11.6 days at dt = 0.1 s: anything longer is a unit error
 
 # (duration of the segment in s, target speed at its end in m/s, time spent at the target)
 _COMMUTE_SEGMENTS: tuple[tuple[float, float], ...] = (
@@ -89,16 +93,21 @@ def check_drivable(speed_mps: np.ndarray, dt_s: float = DT_S,
 def read_profile_csv(path: Path, dt_s: float = DT_S) -> np.ndarray:
     """A PV speed profile from a CSV with columns ``t_s, speed_mps``, resampled to dt_s.
 
-    Raises InputError (naming the file) for a missing file or column, non-numeric values,
-    negative or non-finite speeds, or times that do not increase.
+    The file may be plain, ``.gz`` or a single-member ``.zip``. Raises InputError (naming the
+    file) for a missing, empty, corrupt or undecodable file, a missing column, non-numeric
+    values, negative or non-finite speeds, or times that do not increase.
     """
     path = Path(path)
     if not path.is_file():
         raise InputError("file does not exist", path)
+    data = read_bytes(path)  # plain, .gz or single-member .zip; corrupt archives are refused
     try:
-        frame = pd.read_csv(path, skipinitialspace=True)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot parse as CSV ({exc.__class__.__name__}: {exc})", path) from exc
+        frame = pd.read_csv(io.BytesIO(data), skipinitialspace=True)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError,
+            ValueError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise InputError(f"cannot parse as CSV ({exc.__class__.__name__}: {reason})",
+                         path) from exc
     frame.columns = [str(c).strip() for c in frame.columns]
     missing = [c for c in ("t_s", "speed_mps") if c not in frame.columns]
     if missing:
@@ -122,8 +131,15 @@ def read_profile_csv(path: Path, dt_s: float = DT_S) -> np.ndarray:
         row = int(np.flatnonzero(v < 0)[0])
         raise InputError(f"negative speed {v[row]} m/s in column speed_mps at data row {row + 1}",
                          path)
+    if np.any(v > MAX_PV_SPEED_MPS):
+        row = int(np.flatnonzero(v > MAX_PV_SPEED_MPS)[0])
+        raise InputError(f"speed {v[row]:.4g} m/s in column speed_mps at data row {row + 1} is "
+                         f"above {MAX_PV_SPEED_MPS:g} m/s (a unit error?)", path)
     if np.any(np.diff(t) <= 0):
         raise InputError("column t_s must be strictly increasing", path)
+    if (t[-1] - t[0]) / dt_s > MAX_PROFILE_STEPS:
+        raise InputError(f"column t_s spans {t[-1] - t[0]:.4g} s, more than "
+                         f"{MAX_PROFILE_STEPS * dt_s:.0f} s ({MAX_PROFILE_STEPS} steps)", path)
     grid = np.arange(t[0], t[-1] + 1e-9, dt_s)
     return np.interp(grid, t, v)
 

@@ -3,11 +3,19 @@
 The store creates the pinned tables (and a ``schema_meta`` table with the schema version) when
 it opens a file. Each command runs its writes inside :meth:`Store.transaction`, so a failed
 command leaves the database exactly as it was. Everything in the store is SI.
+
+Opening is guarded (issue 13): an existing file is first opened read-only and inspected, and it
+is opened for writing only if it is an empty DuckDB database or a socialav database of this
+schema version. Anything else (a DuckDB file made by another program, another schema version,
+a file that is not DuckDB at all) is refused with an ``InputError`` and left byte-identical. A
+database held by another process is refused with ``DatabaseInUseError`` (DuckDB allows one
+writing process per file); the holder keeps its lock and finishes undisturbed.
 """
 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,7 +26,7 @@ import duckdb
 import pandas as pd
 
 from ..irl.demos import EventSamples
-from .errors import InputError
+from .errors import DatabaseInUseError, InputError
 
 SCHEMA_VERSION = 2
 DEFAULT_DB = Path("socialav.duckdb")
@@ -172,6 +180,23 @@ TABLES: dict[str, str] = {
 }
 
 
+def _check_version(con: duckdb.DuckDBPyConnection, path: Path) -> None:
+    """Raise unless ``schema_meta`` names this socialav's schema version."""
+    try:
+        rows = con.execute(
+            "SELECT value FROM schema_meta WHERE key = 'schema_version'").fetchall()
+    except duckdb.Error as exc:
+        raise InputError("not a socialav database (no readable schema_meta table)",
+                         path) from exc
+    found = str(rows[0][0]) if rows else None
+    if found != str(SCHEMA_VERSION):
+        raise InputError(
+            f"database schema version {found}, this socialav expects {SCHEMA_VERSION}; "
+            "refusing to write to it",
+            path,
+        )
+
+
 class Store:
     """A DuckDB database file with the socialav schema.
 
@@ -181,16 +206,81 @@ class Store:
 
     def __init__(self, path: Path | str = DEFAULT_DB, *, read_only: bool = False) -> None:
         self.path = Path(path)
-        if read_only and not self.path.exists():
-            raise InputError("database does not exist", self.path)
-        try:
-            self.con = duckdb.connect(str(self.path), read_only=read_only)
-        except duckdb.Error as exc:
-            raise InputError(f"cannot open the database: {exc}", self.path) from exc
         self._in_transaction = False
-        if not read_only:
-            self._create_schema()
-        self._check_version()
+        if self.path.is_dir():
+            raise InputError("is a folder, not a database file", self.path)
+        exists = self.path.exists()
+        # True when this Store made the file (a caller may remove it again on failure).
+        self.created = not exists
+        if read_only and not exists:
+            raise InputError("database does not exist", self.path)
+        if not read_only and not self.path.parent.is_dir():
+            raise InputError("the folder of the database does not exist", self.path.parent)
+        if exists and self.path.stat().st_size == 0:
+            raise InputError("the file is empty (0 bytes), not a DuckDB database; remove it or "
+                             "choose another --db", self.path)
+        missing = list(TABLES)
+        if exists:
+            # Inspect before writing: only an empty or a socialav database is ever written.
+            con = self._connect(read_only=True)
+            try:
+                missing = self._inspect(con)
+                if read_only and "schema_meta" in missing:
+                    raise InputError("not a socialav database (it holds no tables)", self.path)
+            except BaseException:
+                con.close()
+                raise
+            if read_only:
+                self.con = con
+                return
+            con.close()
+        self.con = self._connect(read_only=False)
+        try:
+            if missing:
+                self._create_schema(missing)
+            _check_version(self.con, self.path)
+        except BaseException:
+            self.con.close()
+            raise
+
+    def _connect(self, *, read_only: bool) -> duckdb.DuckDBPyConnection:
+        try:
+            return duckdb.connect(str(self.path), read_only=read_only)
+        except duckdb.Error as exc:
+            text = str(exc)
+            if "lock" in text.lower():
+                holder = re.search(r"\(PID (\d+)\)", text)
+                raise DatabaseInUseError(
+                    "database is in use by another socialav or DuckDB process"
+                    + (f" (PID {holder.group(1)})" if holder else "")
+                    + "; wait for it to finish and try again",
+                    self.path,
+                ) from exc
+            if "not a valid DuckDB database" in text:
+                raise InputError("not a DuckDB database file (refusing to touch it)",
+                                 self.path) from exc
+            raise InputError(f"cannot open the database: {text.splitlines()[0]}",
+                             self.path) from exc
+
+    def _inspect(self, con: duckdb.DuckDBPyConnection) -> list[str]:
+        """The socialav tables this database lacks; raise unless it is empty or socialav's."""
+        rows = con.execute(
+            "SELECT table_schema, table_name FROM information_schema.tables "
+            "WHERE table_catalog = current_database()"
+        ).fetchall()
+        names = {str(t) for schema, t in rows if schema == "main"}
+        others = sorted({f"{schema}.{t}" for schema, t in rows if schema != "main"})
+        if not rows:
+            return list(TABLES)
+        if "schema_meta" not in names or others:
+            foreign = sorted(names - set(TABLES)) + others
+            shown = ", ".join(foreign[:5] or sorted(names)[:5])
+            raise InputError(
+                "not a socialav database: it was made by another program (tables "
+                f"{shown}{', ...' if len(foreign) > 5 else ''}); refusing to write to it. Use "
+                "a new --db file", self.path)
+        _check_version(con, self.path)
+        return [name for name in TABLES if name not in names]
 
     # -- lifecycle ---------------------------------------------------------------------------
     def close(self) -> None:
@@ -207,26 +297,14 @@ class Store:
     ) -> None:
         self.close()
 
-    def _create_schema(self) -> None:
+    def _create_schema(self, tables: list[str]) -> None:
         with self.transaction():
-            for name, columns in TABLES.items():
-                self.con.execute(f"CREATE TABLE IF NOT EXISTS {name} ({columns})")
+            for name in tables:
+                self.con.execute(f"CREATE TABLE IF NOT EXISTS {name} ({TABLES[name]})")
             self.con.execute(
                 "INSERT INTO schema_meta VALUES ('schema_version', ?) ON CONFLICT DO NOTHING",
                 [str(SCHEMA_VERSION)],
             ).fetchall()
-
-    def _check_version(self) -> None:
-        try:
-            row = self.fetch_one("SELECT value FROM schema_meta WHERE key = 'schema_version'")
-        except duckdb.CatalogException as exc:
-            raise InputError("not a socialav database (no schema_meta table)", self.path) from exc
-        if row is None or int(row[0]) != SCHEMA_VERSION:
-            found = None if row is None else row[0]
-            raise InputError(
-                f"database schema version {found}, this socialav expects {SCHEMA_VERSION}",
-                self.path,
-            )
 
     @property
     def schema_version(self) -> int:
@@ -279,6 +357,13 @@ class Store:
         finally:
             self.con.unregister("_socialav_insert")
         return len(frame)
+
+    def columns(self, table: str) -> list[str]:
+        """The columns of ``table`` in their order, from DuckDB's catalog."""
+        rows = self.con.execute(
+            "SELECT column_name FROM information_schema.columns WHERE table_name = ? "
+            "ORDER BY ordinal_position", [table]).fetchall()
+        return [str(r[0]) for r in rows]
 
     def query(self, sql: str, params: list[Any] | None = None) -> pd.DataFrame:
         """Run a read query and return a data frame."""

@@ -10,6 +10,7 @@ from __future__ import annotations
 import gzip
 import io
 import zipfile
+import zlib
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,6 +23,11 @@ from ..errors import InputError
 
 # Source units live in the adapters only: everything after an adapter is SI.
 FEET_TO_M = 0.3048
+
+# What a corrupt archive raises while it is read: gzip's CRC and length checks (OSError,
+# BadGzipFile), a body cut short (EOFError), a corrupt deflate stream (zlib.error, which is not
+# an OSError) and a zip member whose CRC or header does not match (BadZipFile).
+ARCHIVE_ERRORS = (OSError, EOFError, zlib.error, zipfile.BadZipFile, gzip.BadGzipFile)
 
 # |a| above this is implausible for a passenger car; its share is a data-quality figure.
 HARD_ACCEL_MPS2 = 4.0
@@ -59,7 +65,9 @@ def open_text(path: Path) -> IO[bytes]:
                 )
             return archive.open(members[0])
         return open(path, "rb")
-    except (OSError, zipfile.BadZipFile) as exc:
+    except IsADirectoryError as exc:
+        raise InputError("is a folder, not a file", path) from exc
+    except ARCHIVE_ERRORS as exc:
         raise InputError(f"cannot open: {exc}", path) from exc
 
 
@@ -68,7 +76,7 @@ def read_bytes(path: Path) -> bytes:
     try:
         with open_text(path) as handle:
             data = handle.read()
-    except (OSError, EOFError, zipfile.BadZipFile, gzip.BadGzipFile) as exc:
+    except ARCHIVE_ERRORS as exc:
         raise InputError(f"corrupt or truncated compressed file: {exc}", path) from exc
     if not data.strip():
         raise InputError("file is empty", path)
@@ -83,7 +91,7 @@ def first_line(path: Path) -> str:
                 line = raw.decode("utf-8", errors="replace").strip()
                 if line:
                     return line
-    except (OSError, EOFError, zipfile.BadZipFile, gzip.BadGzipFile) as exc:
+    except ARCHIVE_ERRORS as exc:
         raise InputError(f"corrupt or truncated compressed file: {exc}", path) from exc
     raise InputError("file is empty", path)
 
@@ -134,6 +142,21 @@ def require_numeric(
             i = int(np.flatnonzero(~np.isfinite(frame[col].to_numpy(dtype=float)))[0])
             raise InputError(f"line {i + 1 + header_lines}: non-finite value in column {col}",
                              path)
+
+
+def require_within(frame: pd.DataFrame, limits: dict[str, float], path: Path, *,
+                   header_lines: int = 1) -> None:
+    """Numeric columns within |value| <= limit (limits far beyond any road vehicle, so only a
+    unit or corruption error trips them); an InputError names the line and the column."""
+    for col, limit in limits.items():
+        if col not in frame.columns:
+            continue
+        values = frame[col].to_numpy(dtype=float)
+        bad = np.abs(values) > limit
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is out "
+                             f"of range (|value| <= {limit:g})", path)
 
 
 def event_table(samples: pd.DataFrame, extra: pd.DataFrame) -> pd.DataFrame:

@@ -32,13 +32,18 @@ from .base import (
     read_csv_bytes,
     require_columns,
     require_numeric,
+    require_within,
 )
 
 KIND = "ngsim-pairs"
 PAIR_COLUMNS = ("t", "x_follower", "v_follower", "a_follower", "x_leader", "v_leader",
                 "leader_length", "spacing")
+# Plausibility bounds in the file's units (feet, ft/s, ft/s^2, s): only corruption trips them.
+PAIR_LIMITS = {"t": 1e9, "x_follower": 1e7, "x_leader": 1e7, "v_follower": 1000.0,
+               "v_leader": 1000.0, "a_follower": 1000.0, "leader_length": 1000.0,
+               "spacing": 1e5}
 MANIFEST_COLUMNS = ("follower", "leader", "path")
-_IDS = re.compile(r"_f(\d+)_l(\d+)_")
+_IDS = re.compile(r"_f(\d{1,15})_l(\d{1,15})_")
 
 
 def sniff(line: str) -> str | None:
@@ -61,11 +66,47 @@ def manifest_of(path: Path) -> Path | None:
 
 def _manifest(manifest: Path) -> pd.DataFrame:
     frame = read_csv_bytes(read_bytes(manifest), manifest)
+    frame.columns = [str(c).strip() for c in frame.columns]
     require_columns(frame, MANIFEST_COLUMNS, manifest)
     if frame.empty:
         raise InputError("manifest lists no pairs", manifest)
     require_numeric(frame, ("follower", "leader"), manifest)
+    require_ids(frame, ("follower", "leader"), manifest)
+    if "lane" in frame.columns:
+        lane = pd.to_numeric(frame["lane"], errors="coerce")
+        given = frame["lane"].notna().to_numpy()
+        values = np.array(lane.to_numpy(dtype=float, na_value=np.nan))
+        ok = np.isfinite(values)
+        ok[ok] = (values[ok] == np.round(values[ok])) & (np.abs(values[ok]) <= 1000)
+        bad = given & ~ok
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"line {i + 2}: lane {_shown(frame['lane'].iloc[i])} is not a lane "
+                             "number (an integer)", manifest)
+        frame["lane"] = lane
+    if frame["path"].isna().any():
+        i = int(np.flatnonzero(frame["path"].isna().to_numpy())[0])
+        raise InputError(f"line {i + 2}: missing path", manifest)
     return frame
+
+
+def _shown(value: Any) -> str:
+    """A cell as the file wrote it: text quoted, a number plain (never ``np.float64(...)``)."""
+    if isinstance(value, str):
+        return repr(value)
+    return repr(value.item()) if hasattr(value, "item") else repr(value)
+
+
+def require_ids(frame: pd.DataFrame, columns: tuple[str, ...], path: Path) -> None:
+    """Vehicle ids (already numeric and finite) must be non-negative integers that fit int64."""
+    for col in columns:
+        values = frame[col].to_numpy(dtype=float)
+        bad = (values < 0) | (values != np.round(values)) | (values >= 2.0**62)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"line {i + 2}: {col} {_shown(frame[col].iloc[i])} is not a "
+                             "vehicle id (a non-negative integer)", path)
+        frame[col] = values.astype(np.int64)
 
 
 def sha256(path: Path) -> str:
@@ -73,15 +114,25 @@ def sha256(path: Path) -> str:
     manifest = manifest_of(path)
     digest = hashlib.sha256()
     if manifest is None:
-        digest.update(path.read_bytes())
+        if path.is_dir():
+            raise InputError("folder has no manifest.csv (an ngsim-pairs folder lists its pair "
+                             "files in manifest.csv; or pass the pair files themselves)", path)
+        digest.update(_read_raw(path))
         return digest.hexdigest()
-    digest.update(manifest.read_bytes())
+    digest.update(_read_raw(manifest))
     for rel in _manifest(manifest)["path"].astype(str):
         pair = manifest.parent / rel
         if not pair.is_file():
             raise InputError(f"pair file listed in the manifest is missing: {rel}", manifest)
-        digest.update(pair.read_bytes())
+        digest.update(_read_raw(pair))
     return digest.hexdigest()
+
+
+def _read_raw(path: Path) -> bytes:
+    try:
+        return path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read: {exc.strerror or exc}", path) from exc
 
 
 def _read_pair(path: Path) -> pd.DataFrame:
@@ -90,6 +141,7 @@ def _read_pair(path: Path) -> pd.DataFrame:
     if len(frame) < 2:
         raise InputError("a pair needs at least 2 samples", path)
     require_numeric(frame, PAIR_COLUMNS, path)
+    require_within(frame, PAIR_LIMITS, path)
     steps = np.diff(frame["t"].to_numpy(dtype=float))
     if not np.all(np.abs(steps - DT_S) < 1e-3):
         i = int(np.flatnonzero(np.abs(steps - DT_S) >= 1e-3)[0])
@@ -102,6 +154,8 @@ def load(path: Path, *, progress: Progress = no_progress, **_: Any) -> AdapterOu
     manifest = manifest_of(path)
     if manifest is None:
         match = _IDS.search(path.name)
+        if path.is_dir():
+            raise InputError("folder has no manifest.csv", path)
         rows = pd.DataFrame(
             {
                 "follower": [int(match.group(1)) if match else None],
@@ -124,6 +178,8 @@ def load(path: Path, *, progress: Progress = no_progress, **_: Any) -> AdapterOu
         pair_path = base / rel
         if not pair_path.is_file():
             raise InputError(f"pair file does not exist: {rel}", manifest or path)
+        if manifest is not None and not pair_path.resolve().is_relative_to(base.resolve()):
+            raise InputError(f"pair file {rel} lies outside the manifest's folder", manifest)
         pair = _read_pair(pair_path)
         n_rows += len(pair)
         accel = pair["a_follower"].to_numpy(dtype=float) * FEET_TO_M

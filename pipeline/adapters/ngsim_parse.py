@@ -38,6 +38,12 @@ REQUIRED = (
     "Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Class", "v_Vel", "v_Acc",
     "Lane_ID", "Preceding",
 )
+# Columns that hold integers (ids, counts, codes), and the largest magnitude accepted for each
+# float column of the file (feet, ft/s, ft/s^2): far beyond any road vehicle, so only a unit or
+# corruption error trips them (NGSIM speeds stay below about 120 ft/s).
+INTEGER_COLUMNS = ("Vehicle_ID", "Frame_ID", "v_Class", "Lane_ID", "Preceding")
+MAX_ABS = {"Local_X": 1e7, "Local_Y": 1e7, "v_Length": 1000.0, "v_Vel": 1000.0,
+           "v_Acc": 1000.0}
 _INT_FIELDS = ("vehicle_id", "frame", "lane", "vehicle_class", "preceding")
 _FLOAT_FIELDS = ("position_m", "lateral_m", "length_m", "speed_mps", "accel_mps2")
 
@@ -166,7 +172,27 @@ def parse(path: Path) -> tuple[pd.DataFrame, str]:
         raise InputError("no data rows", path)
     require_columns(frame, REQUIRED, path)
     require_numeric(frame, REQUIRED, path, header_lines=header_lines)
+    _require_plausible(frame, path, header_lines)
     return frame, layout
+
+
+def _require_plausible(frame: pd.DataFrame, path: Path, header_lines: int) -> None:
+    """Integer columns hold integers that fit int64 (``to_si`` rejects negative ids); float
+    columns stay within ``MAX_ABS``. A violation is an InputError naming line and column."""
+    for col in INTEGER_COLUMNS:
+        values = frame[col].to_numpy(dtype=float)
+        bad = (values != np.round(values)) | (np.abs(values) >= 2.0**53)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is not "
+                             "a valid integer", path)
+    for col, limit in MAX_ABS.items():
+        values = frame[col].to_numpy(dtype=float)
+        bad = np.abs(values) > limit
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is out of "
+                             f"range (|value| <= {limit:g} in feet units)", path)
 
 
 def first_row_per_key(

@@ -28,11 +28,15 @@ from .base import (
     read_csv_bytes,
     require_columns,
     require_numeric,
+    require_within,
 )
 
 KIND = "sim-demos"
 REQUIRED = ("driver_id", "run_id", "t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps")
 NUMERIC = ("t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps")
+# SI plausibility bounds (|value| <=): far beyond any car, so only corrupt values trip them.
+LIMITS = {"t_s": 1e9, "gap_m": 1e5, "speed_mps": 300.0, "accel_mps2": 300.0,
+          "lead_speed_mps": 300.0, "speed_limit_mps": 300.0}
 
 
 def sniff(line: str) -> str | None:
@@ -52,6 +56,7 @@ def load(path: Path, *, progress: Progress = no_progress, **_: Any) -> AdapterOu
         raise InputError("no data rows", path)
     has_limit = "speed_limit_mps" in frame.columns
     require_numeric(frame, NUMERIC + (("speed_limit_mps",) if has_limit else ()), path)
+    require_within(frame, LIMITS, path)
     for col in ("driver_id", "run_id"):
         if frame[col].isna().any():
             i = int(np.flatnonzero(frame[col].isna().to_numpy())[0])

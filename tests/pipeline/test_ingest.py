@@ -16,8 +16,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-import typer
-from socialav.pipeline import cmd_ingest
+from socialav.pipeline import ingest as ingest_module
+from socialav.pipeline.cli import app
+from socialav.pipeline.errors import InputError
 from socialav.pipeline.store import Store
 from typer.testing import CliRunner
 
@@ -39,25 +40,8 @@ needs_peachtree = pytest.mark.skipif(
 )
 
 
-def _app() -> typer.Typer:
-    try:
-        from socialav.pipeline.cli import app
-    except ImportError as exc:
-        # cli.py imports every command module; while a sibling command (not ingest) has not
-        # landed yet, register the real ingest command on a bare app of the same shape.
-        if "cmd_ingest" in str(exc):
-            raise
-        app = typer.Typer(pretty_exceptions_enable=False)
-        cmd_ingest.register(app)
-
-        @app.command("noop", hidden=True)
-        def _noop() -> None:
-            """Keeps `ingest` a sub-command while it is the only one."""
-
-    return app
-
-
-APP = _app()
+# The real CLI (no fallback: a broken cli.py must fail these tests).
+APP = app
 
 
 def run(*args: str | Path) -> tuple[int, str]:
@@ -245,13 +229,55 @@ def test_reingest_changes_nothing(db: Path) -> None:
     assert fingerprint(db) == before
 
 
-def test_a_bad_file_among_good_ones_writes_nothing(db: Path, tmp_path: Path) -> None:
-    bad = tmp_path / "empty.csv"
-    bad.write_text("")
-    before = fingerprint(db)
+def test_a_bad_file_among_good_ones_fails_mid_parse_and_writes_nothing(
+    db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The bad file passes detection and fails while it is parsed (a truncated row at line
+    200), after the good file before it was parsed; the database stays byte-identical."""
+    parsed: list[str] = []
+    for kind, loader in list(ingest_module._LOADERS.items()):
+        def counting(path: Path, _loader: object = loader, **kw: object) -> object:
+            out = _loader(path, **kw)  # type: ignore[operator]
+            parsed.append(Path(path).name)
+            return out
+        monkeypatch.setitem(ingest_module._LOADERS, kind, counting)
+    bad = _truncated(tmp_path)
+    before_bytes = db.read_bytes()
     code, err = run(BUNDLED_RAW, bad, "--db", db)
-    assert code == 2
+    assert code == 2, err
+    assert "line 200: missing value" in err
+    assert parsed == [BUNDLED_RAW.name]  # the good file was parsed before the bad one failed
+    assert db.read_bytes() == before_bytes
+
+
+def test_a_failure_while_writing_rolls_back_the_files_already_written(
+    db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Rollback across files: the first file's rows are in the transaction when the second
+    file's write fails; afterwards the database holds neither."""
+    real_write = ingest_module._write
+    seen_inside: list[int] = []
+
+    def write(store: Store, path: Path, *args: object, **kw: object) -> int:
+        if path.name == "second.csv":
+            row = store.fetch_one("SELECT count(*) FROM sources WHERE path LIKE '%first.csv'")
+            seen_inside.append(int(row[0]) if row else 0)
+            raise InputError("rejected while writing", path)
+        return real_write(store, path, *args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(ingest_module, "_write", write)
+    demos = pd.read_csv(BUNDLED_DEMOS)
+    first, second = tmp_path / "first.csv", tmp_path / "second.csv"
+    demos[demos["driver_id"] == "D1"].to_csv(first, index=False)
+    demos[demos["driver_id"] == "D2"].to_csv(second, index=False)
+    before = fingerprint(db)
+    code, err = run(first, second, "--db", db)
+    assert code == 2, err
+    assert seen_inside == [1]  # the first file was written inside the transaction
     assert fingerprint(db) == before
+    with Store(db) as store:
+        assert store.fetch_one("SELECT count(*) FROM sources WHERE path LIKE '%first.csv'") \
+            == (0,)
 
 
 def _truncated(tmp: Path) -> Path:

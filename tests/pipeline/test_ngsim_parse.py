@@ -11,8 +11,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 from socialav.pipeline.adapters.base import FEET_TO_M
 from socialav.pipeline.adapters.ngsim_parse import (
     COLUMNS_18,
@@ -50,10 +48,33 @@ def read(path: Path) -> RawTrajectories:
     return to_si(frame, layout, path)
 
 
-@given(st.floats(0.0, 1e5, allow_nan=False))
-def test_feet_round_trip(feet: float) -> None:
-    assert (feet * FEET_TO_M) / FEET_TO_M == pytest.approx(feet, rel=1e-12, abs=1e-12)
-    assert FEET_TO_M == 0.3048
+PEACHTREE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "ngsim" / \
+    "peachtree-raw" / "NGSIM.csv"
+
+
+@pytest.mark.skipif(not PEACHTREE.is_file(), reason=f"shared NGSIM data absent ({PEACHTREE})")
+def test_a_real_ngsim_row_converted_by_hand(tmp_path: Path) -> None:
+    """Line 5 of the real Peachtree export (vehicle 352, frame 3377) against a conversion done
+    by hand at 1 ft = 0.3048 m (exact by definition): Local_Y 11.177 ft = 3.3528 + 0.0539496 m,
+    Local_X -4.178999999999999 ft (as written, -4.179 to 1e-15) = -(1.2192 + 0.0545592) m,
+    v_Vel 33.96 ft/s = 10.0584 + 0.292608 m/s, v_Acc 10.82 ft/s^2 = 3.048 + 0.249936 m/s^2,
+    v_length 15 ft = 4.572 m."""
+    lines = PEACHTREE.read_text().splitlines()
+    assert lines[4].startswith("352,3377,1156,1163368000,-4.178999999999999,11.177,")
+    raw = read(write(tmp_path, "NGSIM.csv", [lines[0], lines[4]]))
+    checks = [
+        (raw.position_m[0], 3.4067496),
+        (raw.lateral_m[0], -1.2737592),
+        (raw.speed_mps[0], 10.351008),
+        (raw.accel_mps2[0], 3.297936),
+        (raw.length_m[0], 4.572),
+    ]
+    for got, by_hand in checks:
+        assert got == pytest.approx(by_hand, abs=1e-9)
+    assert len(checks) == 5
+    assert (raw.vehicle_id[0], raw.frame[0], raw.lane[0], raw.vehicle_class[0]) == \
+        (352, 3377, 1, 2)
+    assert FEET_TO_M == 0.3048  # DESIGN.md: the international foot
 
 
 def test_sniff_tells_the_two_layouts_apart() -> None:

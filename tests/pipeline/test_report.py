@@ -1,7 +1,13 @@
-"""`socialav report` on a small real database: short closed-loop runs at phi = 0 and pi/4."""
+"""`socialav report` on a small real database: short closed-loop runs at phi = 0 and pi/4.
+
+Issue 13: a report covers one sweep (the newest unless ``--sweep``), names it, and never pairs
+runs of different sweeps or fits; the folder holds only what the report wrote; p-values are in
+scientific notation and the per-leader rows are sorted by event id.
+"""
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -11,7 +17,15 @@ import pandas as pd
 import pytest
 import typer
 from socialav.pipeline import cmd_report
-from socialav.pipeline.report import latest_runs, paired_stats, write_report
+from socialav.pipeline.errors import InputError
+from socialav.pipeline.report import (
+    REPORT_FILES,
+    markdown_table,
+    paired_stats,
+    sweep_runs,
+    table3_events,
+    write_report,
+)
 from socialav.pipeline.runs import RunConfig, RunResult, run_matrix, store_runs
 from socialav.pipeline.scenarios import Scenario, commute_profile
 from socialav.pipeline.store import Store
@@ -27,22 +41,44 @@ def _scenarios() -> list[Scenario]:
         Scenario(f"ngsim:{i + 1}", v, float(v.max())) for i, v in enumerate(leaders)]
 
 
+SWEEP_A = "sweep-a-full"
+SWEEP_B = "sweep-b-smoke"
+
+
+def _store_sweep(path: Path, results: list[RunResult], sweep_id: str, *, fit_id: str | None,
+                 max_steps: int | None) -> list[RunResult]:
+    """Store ``results`` as one sweep (a ``sweeps`` row, ``runs.sweep_id``), as evaluate does."""
+    tagged = [replace(r, sweep_id=sweep_id, config=replace(r.config, fit_id=fit_id))
+              for r in results]
+    options = {"human": {"weights": {"acceleration": 1.5, "desired_speed": 0.25,
+                                     "relative_speed": 0.5, "relative_distance": 0.125},
+                         "tau_h_s": 1.1, "ds_m": 4.0}}
+    with Store(path) as st, st.transaction():
+        st.insert_frame("sweeps", pd.DataFrame([{
+            "sweep_id": sweep_id, "options": json.dumps(options), "av_model": f"fit:{fit_id}",
+            "hv0_model": "same", "fit_id": fit_id, "max_steps": max_steps, "engine": "local",
+            "n_runs": len(tagged)}]))
+        store_runs(st, tagged)
+    return tagged
+
+
 @pytest.fixture(scope="module")
 def db(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[RunResult]]:
+    """Sweep A (full, fit F1): commute and two NGSIM leaders at phi = 0 and pi/4. Sweep B,
+    newer (a 5-step smoke run of another fit F2): one commute run at phi = 0 only."""
     path = tmp_path_factory.mktemp("report") / "socialav.duckdb"
     results = run_matrix(_scenarios(), [RunConfig(svo=0.0), RunConfig(svo=math.pi / 4)])
-    with Store(path) as st:
-        store_runs(st, results)
-    # a newer copy of the commute egoistic run: the report must use it, not the first one
-    newer = replace(results[0], run_id="newer0000001")
-    with Store(path) as st:
-        store_runs(st, [newer])
-    return path, [*results, newer]
+    a = _store_sweep(path, results, SWEEP_A, fit_id="F1", max_steps=None)
+    smoke = replace(results[0], run_id="smoke0000001")
+    b = _store_sweep(path, [smoke], SWEEP_B, fit_id="F2", max_steps=5)
+    return path, [*a, *b]
 
 
 def test_report_tables_and_figures(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
     path, results = db
-    out = write_report(path, tmp_path / "rep", rng=np.random.default_rng(1), n_boot=500)
+    out = write_report(path, tmp_path / "rep", sweep_id=SWEEP_A, rng=np.random.default_rng(1),
+                       n_boot=500)
+    assert out.sweep_id == SWEEP_A
     assert out.missing == ()
     names = {p.name for p in out.files}
     assert {"table2.csv", "fig3_speed.png", "fig4_gap.png", "fig5.csv", "fig5_traffic.png",
@@ -50,9 +86,9 @@ def test_report_tables_and_figures(db: tuple[Path, list[RunResult]], tmp_path: P
     for p in out.files:
         assert p.exists() and p.stat().st_size > 0
 
-    by_key = {(r.scenario, round(r.config.svo, 6)): r for r in results}
+    by_key = {(r.scenario, round(r.config.svo, 6)): r for r in results
+              if r.sweep_id == SWEEP_A}
     ego, pro = by_key[("commute", 0.0)], by_key[("commute", round(math.pi / 4, 6))]
-    assert ego.run_id == "newer0000001"
     t2 = pd.read_csv(tmp_path / "rep" / "table2.csv")
     av_gap = t2[(t2["pair"] == "AV-PV") & (t2["quantity"] == "mean gap")].iloc[0]
     assert av_gap["egoistic"] == pytest.approx(ego.metrics.vehicles["AV"].mean_gap_m)
@@ -83,13 +119,16 @@ def test_report_tables_and_figures(db: tuple[Path, list[RunResult]], tmp_path: P
     assert "Table II" in md and "Table III" in md and "No data" not in md
 
     with Store(path, read_only=True) as st:
-        assert len(latest_runs(st)) == 6
+        assert len(sweep_runs(st, SWEEP_A)) == 6
+        assert len(sweep_runs(st, SWEEP_B)) == 1
 
 
 def test_report_is_reproducible(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
     path, _ = db
-    a = write_report(path, tmp_path / "a", rng=np.random.default_rng(7), n_boot=300)
-    b = write_report(path, tmp_path / "b", rng=np.random.default_rng(7), n_boot=300)
+    a = write_report(path, tmp_path / "a", sweep_id=SWEEP_A, rng=np.random.default_rng(7),
+                     n_boot=300)
+    b = write_report(path, tmp_path / "b", sweep_id=SWEEP_A, rng=np.random.default_rng(7),
+                     n_boot=300)
     assert (a.out_dir / "table3.csv").read_text() == (b.out_dir / "table3.csv").read_text()
 
 
@@ -123,12 +162,106 @@ def test_cli(db: tuple[Path, list[RunResult]], tmp_path: Path) -> None:
         pass
 
     res = CliRunner().invoke(app, ["report", "--db", str(db[0]), "--out", str(tmp_path / "r"),
-                                   "--n-boot", "200"])
+                                   "--n-boot", "200", "--sweep", SWEEP_A])
     assert res.exit_code == 0, res.output
-    assert (tmp_path / "r" / "report.md").exists()
+    assert SWEEP_A in (tmp_path / "r" / "report.md").read_text()
     res = CliRunner().invoke(app, ["report", "--db", str(tmp_path / "nope.duckdb")])
     assert res.exit_code != 0
     assert "does not exist" in res.output
+
+
+def test_report_covers_the_newest_sweep_and_never_pairs_across_sweeps(
+    db: tuple[Path, list[RunResult]], tmp_path: Path
+) -> None:
+    """Issue 13: the newest run of each (scenario, phi) used to be paired whatever sweep, fit or
+    step limit made it: the smoke run of fit F2 (sweep B) replaced phi = 0 of sweep A."""
+    path, results = db
+    out = write_report(path, tmp_path / "newest", n_boot=100)
+    assert out.sweep_id == SWEEP_B
+    md = out.markdown.read_text()
+    assert f"Sweep: `{SWEEP_B}`" in md and SWEEP_A not in md
+    assert "- fit: F2" in md
+    assert "- step limit: 5 steps (truncated profiles: a smoke run, not a result)" in md
+    assert "acceleration 1.5, desired_speed 0.25, relative_speed 0.5, relative_distance 0.125" \
+        in md
+    # Sweep B ran phi = 0 only: nothing to pair, so Tables II and III say so.
+    assert not (tmp_path / "newest" / "table2.csv").exists()
+    assert any(m.startswith("Table II: no commute run at phi = pi/4") for m in out.missing)
+    assert any(m.startswith("Table III") for m in out.missing)
+
+    full = write_report(path, tmp_path / "full", sweep_id=SWEEP_A, n_boot=100)
+    md = full.markdown.read_text()
+    assert "- fit: F1" in md and "- step limit: none (full profiles)" in md
+    assert "- NGSIM leaders: 2 leader(s) whose event is no longer in the database" in md
+    t2 = pd.read_csv(tmp_path / "full" / "table2.csv")
+    ego = next(r for r in results if r.sweep_id == SWEEP_A and r.scenario == "commute"
+               and r.config.svo == 0.0)
+    got = t2[(t2["pair"] == "AV-PV") & (t2["quantity"] == "mean gap")]["egoistic"].iloc[0]
+    assert got == pytest.approx(ego.metrics.vehicles["AV"].mean_gap_m)
+    with pytest.raises(InputError, match="no sweep 'nope'"):
+        write_report(path, tmp_path / "x", sweep_id="nope")
+
+
+def test_report_names_where_its_ngsim_leaders_came_from(tmp_path: Path) -> None:
+    path = tmp_path / "s.duckdb"
+    with Store(path) as st, st.transaction():
+        st.con.execute("INSERT INTO sources (source_id, kind, path, sha256, n_rows) VALUES "
+                       "(1, 'ngsim-pairs', '/data/i80-pairs', 'abcdef0123456789', 10)")
+        st.insert_frame("events", pd.DataFrame({"event_id": [7, 9], "source_id": [1, 1],
+                                                "t_start_s": 0.0, "duration_s": 1.0,
+                                                "n_samples": 11}))
+        st.insert_frame("sweeps", pd.DataFrame([{"sweep_id": "s1", "n_runs": 2}]))
+        for i, ev in enumerate((7, 9)):
+            st.con.execute("INSERT INTO runs (run_id, scenario, svo, sweep_id) VALUES "
+                           "(?, ?, 0.0, 's1')", [f"r{i}", f"ngsim:{ev}"]).fetchall()
+    md = write_report(path, tmp_path / "r").markdown.read_text()
+    assert ("- NGSIM leaders: 2 leader(s) from `/data/i80-pairs` (ngsim-pairs, sha256 "
+            "abcdef012345)") in md
+    assert "- fit: none (the documented default weights)" in md
+
+
+def test_report_folder_holds_only_what_this_report_wrote(
+    db: tuple[Path, list[RunResult]], tmp_path: Path
+) -> None:
+    """Issue 13: a report on an empty database into an old folder left the old PNGs and CSVs
+    beside a report.md saying "No data"."""
+    folder = tmp_path / "rep"
+    first = write_report(db[0], folder, sweep_id=SWEEP_A, n_boot=100)
+    assert {p.name for p in first.files} == set(REPORT_FILES)
+    (folder / "notes.txt").write_text("mine, not the report's")
+    empty = tmp_path / "empty.duckdb"
+    Store(empty).close()
+    again = write_report(empty, folder)
+    assert sorted(p.name for p in folder.iterdir()) == ["notes.txt", "report.md"]
+    assert {p.name for p in again.removed} == set(REPORT_FILES) - {"report.md"}
+    assert "No sweep in the database" in again.markdown.read_text()
+
+
+def test_report_out_that_is_a_file_is_a_clear_error(
+    db: tuple[Path, list[RunResult]], tmp_path: Path
+) -> None:
+    app = typer.Typer()
+    cmd_report.register(app)
+    app.command("noop")(lambda: None)
+    target = tmp_path / "a-file"
+    target.write_text("x")
+    res = CliRunner().invoke(app, ["report", "--db", str(db[0]), "--out", str(target)])
+    assert res.exit_code == 2, res.output
+    assert res.stderr.strip().splitlines() == [f"error: {target}: --out: is an existing file, "
+                                               "not a folder"]
+    assert target.read_text() == "x"
+
+
+def test_p_values_in_scientific_notation_and_leaders_sorted_numerically() -> None:
+    table = markdown_table(pd.DataFrame({"quantity": ["gap"], "difference_pct": [-1.07],
+                              "wilcoxon_p": [2.4e-7]}), 4)
+    assert "2.40e-07" in table and "0.0000" not in table and "-1.0700" in table
+    runs = pd.DataFrame([{"scenario": f"ngsim:{i}", "svo": svo, "traffic_mean_gap_m": 10.0 + i,
+                          "traffic_mean_time_headway_s": 1.0}
+                         for i in (10, 2, 1) for svo in (0.0, math.pi / 4)])
+    events = table3_events(runs)
+    assert events["event_id"].tolist() == [1, 2, 10]
+    assert events["scenario"].tolist() == ["ngsim:1", "ngsim:2", "ngsim:10"]
 
 
 @pytest.mark.slow

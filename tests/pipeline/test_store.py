@@ -112,3 +112,58 @@ def test_list_and_load_events(tmp_path: Path) -> None:
             store.load_event(9)
         with pytest.raises(InputError, match="bad event filter"):
             store.list_events("no_such_column = 1")
+
+
+def test_opens_only_empty_or_socialav_databases_and_leaves_others_byte_identical(
+    tmp_path: Path,
+) -> None:
+    """Issue 13: inspected read-only first; a DuckDB file of another program, a file that is not
+    DuckDB and another schema version are refused, byte for byte untouched."""
+    foreign = tmp_path / "theirs.duckdb"
+    con = duckdb.connect(str(foreign))
+    con.execute("CREATE TABLE readings (x DOUBLE)")
+    con.close()
+    not_duckdb = tmp_path / "notes.duckdb"
+    not_duckdb.write_text("hello")
+    old = tmp_path / "old.duckdb"
+    with Store(old) as store:
+        store.con.execute("UPDATE schema_meta SET value = '1'").fetchall()
+    refused = 0
+    for path, problem in ((foreign, "not a socialav database"),
+                          (not_duckdb, "not a DuckDB database file"),
+                          (old, "schema version 1")):
+        before = path.read_bytes()
+        for read_only in (False, True):
+            with pytest.raises(InputError, match=problem):
+                Store(path, read_only=read_only)
+            refused += 1
+        assert path.read_bytes() == before
+    assert refused == 6
+    empty = tmp_path / "empty.duckdb"
+    duckdb.connect(str(empty)).close()
+    with Store(empty) as store:
+        assert store.table_counts()["sources"] == 0
+
+
+def test_a_database_held_by_another_writer_is_in_use(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from socialav.pipeline.errors import DatabaseInUseError
+
+    path = tmp_path / "s.duckdb"
+    Store(path).close()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import duckdb, sys, time; c = duckdb.connect(sys.argv[1]); "
+         "print('held', flush=True); time.sleep(30)", str(path)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout is not None and holder.stdout.readline().strip() == "held"
+        for read_only in (False, True):
+            with pytest.raises(DatabaseInUseError, match=r"database is in use .*PID "
+                               f"{holder.pid}"):
+                Store(path, read_only=read_only)
+    finally:
+        holder.kill()
+        holder.wait()
+    Store(path).close()
