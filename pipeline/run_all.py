@@ -10,8 +10,8 @@
 
 ``quick`` keeps the commute and the first 3 NGSIM events (and caps the held-out replay of the
 fit); ``max_steps`` truncates every PV profile to that many steps (a smoke test, not a
-result). Re-running is safe: the ingest is idempotent and the report uses the newest run of
-each (scenario, angle).
+result). Re-running is safe: the ingest is idempotent, each run of stage 3 is a new sweep, and
+the report covers the newest sweep.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +42,14 @@ QUICK_REPLAY_STEPS = 200
 
 
 def bundled_datasets() -> Path:
-    """The repository's ``datasets/`` folder (next to the ``pipeline`` package)."""
-    return Path(__file__).resolve().parent.parent / "datasets"
+    """The folder of the bundled datasets, the package data of ``socialav.datasets`` (found
+    through ``importlib.resources``, so from any folder after ``pip install .`` as in a
+    checkout). Raises ``InputError`` when the installed package has no files on disk (a zip)."""
+    root = resources.files("socialav.datasets")
+    if not isinstance(root, Path):
+        raise InputError(f"the bundled datasets are not a folder on disk ({root!r}); "
+                         "pass --datasets DIR")
+    return root
 
 
 @dataclass(frozen=True)

@@ -1,7 +1,9 @@
-"""Rerun recordings of a real short closed-loop run: content read back, `rerun rrd verify`."""
+"""Rerun recordings of a real short closed-loop run: content read back, `rerun rrd verify`, and
+a screenshot in the real viewer (skipped where ../shared/tools/rrd-screenshot cannot run)."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import subprocess
 import sys
@@ -15,7 +17,14 @@ import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 from socialav.controllers.loop import FOLLOWERS
-from socialav.pipeline.recording import record_run, recording_filename
+from socialav.pipeline.recording import (
+    LOG_FLOOR,
+    default_blueprint,
+    metadata_markdown,
+    plan_scale,
+    record_run,
+    recording_filename,
+)
 from socialav.pipeline.runs import RunConfig, RunResult, run_scenario
 from socialav.pipeline.scenarios import Scenario, commute_profile
 
@@ -96,16 +105,43 @@ def test_recording_matches_trace_and_verifies(result: RunResult, tmp_path: Path)
     finite = np.isfinite(tr.br_error)
     assert np.allclose(data["/solver/br_error"]["Scalars:scalars"], tr.br_error[finite])
     assert np.allclose(data["/solver/br_error"]["t"], tr.t_s[:-1][finite])
-    assert np.array_equal(data["/solver/fallback"]["Scalars:scalars"], tr.fallback)
-    # one plan strip per step: the AV's planned speeds and HV0's predicted response
+    assert np.allclose(data["/solver/log10_br_error"]["Scalars:scalars"],
+                       np.log10(np.maximum(tr.br_error[finite], LOG_FLOOR)))
+    assert np.array_equal(data["/solver/fallbacks_total"]["Scalars:scalars"],
+                          np.cumsum(tr.fallback > 0))
+    if "/solver/fallback" in data:  # logged at fallback steps only
+        assert np.array_equal(data["/solver/fallback"]["Scalars:scalars"],
+                              tr.fallback[tr.fallback > 0])
+    else:
+        assert not tr.fallback.any()
+    err = getattr(tr, "prediction_error", None)
+    if err is not None and np.isfinite(err).any():
+        ok = np.isfinite(err)
+        assert np.allclose(data["/solver/prediction_error"]["Scalars:scalars"], err[ok])
+        assert np.allclose(data["/solver/prediction_error"]["t"], tr.t_s[:-1][ok])
+    # one plan chart per step: x = lookahead seconds (scaled), y = -speed (speed points up)
+    x_scale, top = plan_scale(result)
+    assert top >= result.speed_limit_mps
     for entity, states in (("/plan/av_speed", "av_states"), ("/plan/hv0_speed", "human_states")):
         strips = data[entity]["LineStrips2D:strips"]
         assert len(strips) == len(tr.plans) == tr.n_steps
         for k in (0, len(strips) // 2, len(strips) - 1):
             pts = np.array(strips[k][0], dtype=float)
-            assert np.allclose(pts[:, 1], getattr(tr.plans[k], states)[:, 1], atol=1e-4)
-    boxes = data["/road/vehicles"]["Boxes3D:centers"]
-    assert len(boxes) == tr.n_steps + 1 and len(boxes[-1]) == 6
+            assert np.allclose(-pts[:, 1], getattr(tr.plans[k], states)[:, 1], atol=1e-4)
+            assert np.allclose(pts[:, 0], np.arange(len(pts)) * 0.1 * x_scale, atol=1e-4)
+    actual = data["/plan/hv0_actual"]["Points2D:positions"]
+    hv0 = tr.speed_mps[:, 1]
+    assert np.allclose(-np.array(actual[0], dtype=float)[:, 1], hv0[:31], atol=1e-4)
+    assert len(actual[-1]) == 2  # the last step sees one step ahead only
+    # the road: six vehicles a step, in the AV's frame (its front bumper at x = 0), labelled
+    road = data["/road/vehicles"]
+    assert len(road["LineStrips2D:strips"]) == tr.n_steps + 1
+    last = np.array(road["LineStrips2D:strips"][-1], dtype=float)
+    assert last.shape == (6, 2, 2)
+    rel = tr.position_m[-1] - tr.position_m[-1, 1]
+    assert np.allclose(last[:, 1, 0], rel - 0.9, atol=1e-4)  # front minus the bar's cap
+    assert list(road["LineStrips2D:labels"][-1]) == ["PV", "AV", "HV0", "HV1", "HV2", "HV3"]
+    assert "commute short" in metadata_markdown(result)
 
     done = subprocess.run([_rerun_cli(), "rrd", "verify", str(path)], capture_output=True,
                           text=True, timeout=120)
@@ -129,9 +165,49 @@ def test_non_finite_values_and_no_plans(result: RunResult, tmp_path: Path) -> No
     bad = replace(result, trace=bad_trace, run_id="nonfinite01")
     path = Path(record_run(bad, tmp_path))
     data = _read(path)
-    assert "/solver/br_error" not in data
+    assert "/solver/br_error" not in data and "/solver/log10_br_error" not in data
     assert not any(e.startswith("/plan/") for e in data)
     assert len(data["/vehicles/HV0/gap"]["t"]) == tr.n_steps  # the inf sample is left out
     done = subprocess.run([_rerun_cli(), "rrd", "verify", str(path)], capture_output=True,
                           text=True, timeout=120)
     assert done.returncode == 0, done.stdout + done.stderr
+
+
+def test_belief_series_when_the_run_adapted(result: RunResult, tmp_path: Path) -> None:
+    t = np.array([0.0, 5.0, 10.0])
+    adapted = replace(result, run_id="adapted001", trace=replace(result.trace, plans=[]),
+                      extra={"beliefs": {"t_s": t, "acceleration": [1.0, 1.2, 1.3],
+                                         "tau_h_s": [1.0, 0.9, 0.95]}})
+    data = _read(Path(record_run(adapted, tmp_path)))
+    assert np.allclose(data["/belief/acceleration"]["Scalars:scalars"], [1.0, 1.2, 1.3])
+    assert np.allclose(data["/belief/tau_h_s"]["t"], t)
+    assert "/belief/ds_m" not in data
+    default_blueprint(adapted)  # builds with the belief panel and without the plan view
+
+
+def _screenshot_tool() -> Path:
+    tool = Path(__file__).resolve().parents[3] / "shared" / "tools" / "rrd-screenshot"
+    if not tool.exists():
+        pytest.skip(f"no screenshot tool at {tool}")
+    if shutil.which("xvfb-run") is None:
+        pytest.skip("xvfb-run is not installed (rrd-screenshot installs it on first use)")
+    return tool
+
+
+def test_screenshot_in_the_real_viewer(result: RunResult, tmp_path: Path) -> None:
+    """The default blueprint renders in the native viewer: a full-size, far from blank PNG."""
+    tool = _screenshot_tool()
+    path = Path(record_run(result, tmp_path))
+    png = tmp_path / "shot.png"
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    done = subprocess.run([str(tool), str(path), str(png), "1200x800"], env=env,
+                          capture_output=True, text=True, timeout=240)
+    if done.returncode != 0:
+        pytest.skip(f"the viewer could not run here: {done.stderr.strip()[-300:]}")
+    from PIL import Image
+
+    with Image.open(png) as im:
+        assert im.width >= 1200 and im.height >= 800
+        pixels = np.asarray(im.convert("L"), dtype=np.float64)
+    # many panels with lines and text: far more structure than a blank or error screen
+    assert pixels.std() > 8.0 and np.mean(pixels > 60) > 0.01
