@@ -26,7 +26,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -54,7 +54,8 @@ def preview(profile: np.ndarray, k: int, length: int) -> np.ndarray:
     """profile[k..k+length-1], the last value held past the end of the profile."""
     window = profile[k:k + length]
     if window.shape[0] < length:
-        window = np.concatenate([window, np.full(length - window.shape[0], profile[-1])])
+        tail = profile[-1:] if window.shape[0] == 0 else window
+        window = np.pad(tail, (0, length - tail.shape[0]), mode="edge")
     return window
 
 
@@ -95,6 +96,7 @@ class Ahead:
     leader: Decision | None = None
 
 
+@runtime_checkable
 class Follower(Protocol):
     """One vehicle of the chain: its equilibrium, its decision, its own dynamics."""
 
@@ -362,13 +364,15 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
                  plans=plans)
 
 
-def platoon(av: AVController, hv0: HumanPlanner | Follower, idm: IDMParams, *,
+def platoon(av: AVController | Follower, hv0: HumanPlanner | Follower, idm: IDMParams, *,
             reuse_certificate: bool = True) -> list[tuple[str, Follower]]:
-    """The paper's chain behind the PV: AV, HV0, HV1-HV3 (IDM). HV0 is a human planner (its
-    QP, eq. 19) or any other follower (e.g. an IDM, for the model-mismatch study)."""
+    """The paper's chain behind the PV: AV, HV0, HV1-HV3 (IDM). The AV is a controller (or a
+    follower that wraps one, e.g. an adaptive AV); HV0 is a human planner (its QP, eq. 19) or
+    any other follower (e.g. an IDM, for the model-mismatch study)."""
+    lead: Follower = av if isinstance(av, Follower) else AVFollower(av)
     first: Follower = (HumanFollower(hv0, reuse_certificate=reuse_certificate)
                        if isinstance(hv0, HumanPlanner) else hv0)
-    chain: list[tuple[str, Follower]] = [("AV", AVFollower(av)), ("HV0", first)]
+    chain: list[tuple[str, Follower]] = [("AV", lead), ("HV0", first)]
     return chain + [(name, IDMFollower(idm)) for name in FOLLOWERS[2:]]
 
 
@@ -384,7 +388,7 @@ def initial_state(pv_speed0: float, av: AVParams, human: HumanParams, idm: IDMPa
     return gaps, np.full(5, v)
 
 
-def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner | Follower,
+def simulate(pv_speed: np.ndarray, av: AVController | Follower, human: HumanPlanner | Follower,
              idm: IDMParams, *, keep_plans: bool = False, reuse_certificate: bool = True,
              progress: Callable[[int, int], None] | None = None) -> Trace:
     """The platoon PV -> AV -> HV0 -> HV1..HV3 over the PV profile (speeds at dt); HV0 as in
@@ -394,6 +398,7 @@ def simulate(pv_speed: np.ndarray, av: AVController, human: HumanPlanner | Follo
         raise ValueError("pv_speed must be a 1-D profile with at least 2 samples")
     if not np.all(np.isfinite(pv)) or np.any(pv < 0):
         raise ValueError("pv_speed must be finite and non-negative")
+    model: LongitudinalModel = av.model  # type: ignore[union-attr]
     return run_loop(pv, platoon(av, human, idm, reuse_certificate=reuse_certificate),
-                    dt_s=av.model.dt_s, horizon=av.model.horizon, keep_plans=keep_plans,
+                    dt_s=model.dt_s, horizon=model.horizon, keep_plans=keep_plans,
                     progress=progress)

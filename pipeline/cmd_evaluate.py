@@ -38,39 +38,57 @@ def register(app: typer.Typer) -> None:
     @app.command("evaluate")
     def evaluate(
         scenario: Annotated[str, typer.Option(
-            help="commute | ngsim | ngsim:EVENT_ID, or a comma-separated list")] = "commute",
-        svo: Annotated[str, typer.Option(help="comma-separated angles in radians, numbers or pi/K")]
+            help="commute | ngsim | ngsim:EVENT_ID, or a comma-separated list.")] = "commute",
+        svo: Annotated[str, typer.Option(
+            help="SVO angles phi in [0, pi/4] rad, comma-separated, each a number or pi/K.")]
         = PAPER_SVO,
-        fit: Annotated[str | None, typer.Option(help="fit_id of an IRL fit (default: newest)")]
+        fit: Annotated[str | None, typer.Option(
+            help="fit_id of an IRL fit (default: the newest; same as --av-model fit:ID).")]
         = None,
         db: DbOption = Path(DEFAULT_DB),
-        pv_csv: Annotated[Path | None, typer.Option("--pv-csv", help="PV profile CSV with columns"
-                                                     " t_s, speed_mps (overrides --scenario)")]
+        pv_csv: Annotated[Path | None, typer.Option(
+            "--pv-csv", help="PV profile CSV with columns t_s [s], speed_mps [m/s] "
+            "(overrides --scenario).")]
         = None,
-        record: Annotated[Path | None, typer.Option(help="folder for the Rerun .rrd recordings "
-                                                    "(default: recordings/ next to the db)")]
+        record: Annotated[Path | None, typer.Option(
+            help="Folder for the Rerun .rrd recordings (default: recordings/ next to the db); "
+            "with --engine ray on a cluster, a folder every node can write.")]
         = None,
-        no_record: Annotated[bool, typer.Option("--no-record", help="write no recordings")]
+        no_record: Annotated[bool, typer.Option("--no-record", help="Write no recordings.")]
         = False,
-        workers: Annotated[int, typer.Option(help="worker processes (default: core count)")]
+        workers: Annotated[int, typer.Option(help="Worker processes, >= 1 (0: the core count).")]
         = 0,
         max_steps: Annotated[int | None, typer.Option(
-            "--max-steps", help="truncate every PV profile to this many steps (smoke run)")]
+            "--max-steps", help="Truncate every PV profile to this many 0.1 s steps (smoke run).")]
         = None,
         av_model: Annotated[str | None, typer.Option(
-            "--av-model", help="what the AV believes the human is: default | fit:FIT_ID | "
-            "weights:WA,WDS,WRS,WRD[,TAU_H[,DS]] (--fit ID is fit:ID)")] = None,
+            "--av-model", help="What the AV believes the human is: default | fit:FIT_ID | "
+            "weights:WA,WDS,WRS,WRD[,TAU_H[,DS]] (tau_H [s], d_s [m]).")] = None,
         hv0: Annotated[str, typer.Option(
-            "--hv0", help="what HV0 really is: same (the AV's model) | idm | a model SPEC as "
-            "for --av-model")] = "same",
-        store: Annotated[bool, typer.Option(help="store runs in the database")] = True,
-        as_json: Annotated[bool, typer.Option("--json", help="print one JSON document")] = False,
+            "--hv0", help="What HV0 really is: same (the AV's model) | idm | a model SPEC as "
+            "for --av-model.")] = "same",
+        adapt: Annotated[bool, typer.Option(
+            "--adapt", help="Online IRL: the AV re-estimates HV0's weights, tau_H and d_s "
+            "during the run.")] = False,
+        solver: Annotated[str, typer.Option(
+            "--solver", help="The controller's QP backend: daqp (default, fastest) | osqp | "
+            "cvxpy (one DPP Problem, solved by OSQP).")] = "daqp",
+        engine: Annotated[str, typer.Option(
+            "--engine", help="local (a process pool) | ray (Ray tasks; pip install "
+            "'socialav[ray]').")] = "local",
+        ray_address: Annotated[str | None, typer.Option(
+            "--ray-address", help="An existing Ray cluster (default: start a local Ray).")]
+        = None,
+        store: Annotated[bool, typer.Option(help="Store the runs in the database.")] = True,
+        as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")] = False,
     ) -> None:
         """Closed-loop runs of the socially compatible AV over SVO angles and scenarios."""
         with user_errors(), stderr_progress("evaluate") as progress:
             result = run_sweep(db, scenarios=scenario, svo=svo, fit_id=fit, pv_csv=pv_csv,
                                record_dir=record, record=not no_record, workers=workers,
                                max_steps=max_steps, store=store, av_model=av_model, hv0=hv0,
+                               adapt=adapt, solver=solver, engine=engine,
+                               ray_address=ray_address,
                                progress=progress)
         doc = result.to_dict()
         if as_json:

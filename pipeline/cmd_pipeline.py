@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
                                  help="Folder for the report."),
         datasets: Path = typer.Option(None, "--datasets",  # noqa: B008
                                       help="Folder with the bundled datasets "
-                                           "(default: the repository's datasets/)."),
+                                           "(default: the bundled datasets, package data)."),
         quick: bool = typer.Option(False, "--quick",
                                    help=f"Commute + {QUICK_NGSIM_EVENTS} NGSIM events only."),
         max_steps: int | None = typer.Option(None, "--max-steps",

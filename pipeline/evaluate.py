@@ -32,6 +32,7 @@ from .scenarios import Scenario, resolve_scenarios
 from .store import Store
 
 PAPER_SVO = "0,pi/12,pi/6,pi/4"
+SOLVERS = ("daqp", "osqp", "cvxpy")
 
 
 def parse_svo_list(text: str) -> list[float]:
@@ -91,11 +92,19 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
               human: HumanModel | None = None, pv_csv: Path | None = None,
               record_dir: Path | None = None, record: bool = True, workers: int = 0,
               max_steps: int | None = None, store: bool = True, av_model: str | None = None,
-              hv0: str = "same", progress: Progress = no_progress) -> SweepResult:
+              hv0: str = "same", adapt: bool = False, solver: str = "daqp",
+              engine: str = "local",
+              ray_address: str | None = None, progress: Progress = no_progress) -> SweepResult:
     """Run ``scenarios`` (a spec like ``"commute,ngsim"`` or Scenario records) at the angles
     ``svo`` (a spec like ``"0,pi/4"`` or radians) with the AV believing ``human`` (or the
     SPEC ``av_model``, ``pipeline.models``; default: the fit ``fit_id``, else the newest fit in
-    ``db``, else the default human) and HV0 being ``hv0`` (``same``, ``idm`` or a SPEC).
+    ``db``, else the default human) and HV0 being ``hv0`` (``same``, ``idm`` or a SPEC);
+    ``adapt``: the AV re-estimates HV0 online (``irl.online``). ``engine``: ``local`` (process
+    pool) or ``ray`` (Ray tasks on a local Ray, or the cluster at ``ray_address``; recordings
+    are then written by the workers, so ``record_dir`` must be a folder every node can write).
+
+    Storage: the ``sweeps`` row first, then each batch of finished runs in its own transaction
+    (this process is the only writer), so an interrupted sweep keeps the runs that finished.
 
     ``record``: one ``.rrd`` per run into ``record_dir`` (default ``recordings/`` next to the
     database). ``workers``: processes (0: the core count). ``max_steps`` truncates every profile
@@ -123,7 +132,8 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
     hv0_model = parse_hv0_spec(hv0, db)
     configs = [RunConfig(svo=a, weights=model.weights, tau_h_s=model.tau_h_s,
                          fit_id=model.fit_id, ds_m=model.ds_m,
-                         av_spec=belief.spec if belief is not None else None, hv0=hv0_model)
+                         av_spec=belief.spec if belief is not None else None, hv0=hv0_model,
+                         adapt=adapt, solver=solver)
                for a in angles]
     hook: RecordHook | None = None
     out_dir = None
@@ -132,6 +142,8 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
 
         hook = record_run
         out_dir = record_dir if record_dir is not None else default_record_dir(db)
+        if out_dir.exists() and not out_dir.is_dir():
+            raise InputError("the recordings folder is an existing file", out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
     n_workers = workers if workers > 0 else (os.cpu_count() or 1)
     total = len(chosen) * len(configs)
@@ -141,23 +153,37 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
     def finished(done: int, n: int) -> None:
         progress(f"run {done}/{n}", done / n)
 
-    results = run_matrix(chosen, configs, workers=n_workers, record_dir=out_dir, record=hook,
-                         progress=finished)
+    if engine not in ("local", "ray"):
+        raise InputError(f"--engine must be local or ray, got {engine!r}")
+    if solver not in SOLVERS:
+        raise InputError(f"--solver must be one of {', '.join(SOLVERS)}, got {solver!r}")
     sweep_id = f"sweep-{datetime.now(UTC):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
-    results = [replace(r, sweep_id=sweep_id) for r in results]
     options = {"scenarios": [s.name for s in chosen], "svo": angles, "workers": n_workers,
                "record": record, "max_steps": max_steps,
                "human": {"weights": model.weights.as_dict(), "tau_h_s": model.tau_h_s,
                          "ds_m": model.ds_m},
-               "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model}
-    if store:
-        with Store(db) as st, st.transaction():
-            st.insert_frame("sweeps", pd.DataFrame([{
-                "sweep_id": sweep_id, "options": json.dumps(options),
-                "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model,
-                "fit_id": model.fit_id,
-                "max_steps": max_steps, "engine": "local", "n_runs": len(results),
-                "code_version": __version__}]))
-            store_runs(st, results)
+               "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model,
+               "adapt": adapt, "solver": solver, "engine": engine, "ray_address": ray_address}
+    writer = Store(db) if store else None
+    try:
+        if writer is not None:
+            with writer.transaction():
+                writer.insert_frame("sweeps", pd.DataFrame([{
+                    "sweep_id": sweep_id, "options": json.dumps(options),
+                    "av_model": configs[0].av_model, "hv0_model": configs[0].hv0_model,
+                    "fit_id": model.fit_id, "max_steps": max_steps, "engine": engine,
+                    "n_runs": total, "code_version": __version__}]))
+
+        def keep(batch: list[RunResult]) -> None:
+            if writer is not None:
+                store_runs(writer, [replace(r, sweep_id=sweep_id) for r in batch])
+
+        results = run_matrix(chosen, configs, workers=n_workers, record_dir=out_dir,
+                             record=hook, progress=finished, engine=engine,
+                             ray_address=ray_address, on_batch=keep)
+    finally:
+        if writer is not None:
+            writer.close()
+    results = [replace(r, sweep_id=sweep_id) for r in results]
     return SweepResult(sweep_id=sweep_id, runs=tuple(results), human=model, workers=n_workers,
                        record_dir=out_dir, stored=store)

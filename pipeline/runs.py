@@ -9,6 +9,7 @@ is ``pipeline.evaluate.run_sweep``.
 from __future__ import annotations
 
 import json
+import signal
 import time
 import uuid
 from collections.abc import Callable, Sequence
@@ -35,6 +36,7 @@ from ..controllers.params import (
     IDMParams,
 )
 from ..controllers.stackelberg import StackelbergController
+from ..irl.online import AdaptiveAVFollower, Belief, OnlineIRL
 from .models import HV0Model
 from .scenarios import Scenario
 from .store import Store
@@ -51,6 +53,8 @@ class RunConfig:
     ds_m: float = DEFAULT_STANDSTILL_GAP_M
     av_spec: str | None = None
     hv0: HV0Model = HV0Model("same")
+    adapt: bool = False
+    solver: str = "daqp"
 
     @property
     def av_model(self) -> str:
@@ -78,6 +82,15 @@ class RunResult:
     wall_s: float = 0.0
     extra: dict[str, Any] = field(default_factory=dict)
     sweep_id: str | None = None
+    beliefs: tuple[Belief, ...] = ()
+
+    def adaptation(self) -> dict[str, Any] | None:
+        """DESIGN.md's ``adaptation`` (None without ``--adapt``)."""
+        if not self.config.adapt:
+            return None
+        last = self.beliefs[-1]
+        return {"updates": len(self.beliefs) - 1, "final_weights": last.weights.as_dict(),
+                "final_tau_h_s": last.tau_h_s, "final_ds_m": last.ds_m}
 
     def solver_stats(self) -> dict[str, Any]:
         ms = self.trace.av_step_s * 1e3
@@ -95,6 +108,8 @@ class RunResult:
             "max_br_error": float(finite.max()) if finite.size else None,
             "share_br_error_le_1e-5": float(np.mean(finite <= 1e-5)) if finite.size else None,
             "human_failures": int(np.count_nonzero(~self.trace.human_status_ok)),
+            "rejected_walks": self.extra.get("rejected_walks"),
+            "backend": self.config.solver,
             **_prediction_stats(self.trace.prediction_error),
         }
 
@@ -105,7 +120,7 @@ class RunResult:
             "sweep_id": self.sweep_id,
             "av_model": self.config.av_model,
             "hv0_model": self.config.hv0_model,
-            "adaptation": None,
+            "adaptation": self.adaptation(),
             "scenario": self.scenario,
             "svo": self.config.svo,
             "fit_id": self.config.fit_id,
@@ -140,15 +155,30 @@ def run_scenario(scenario: Scenario, config: RunConfig, *, keep_plans: bool = Fa
     """One closed-loop run: the Stackelberg AV at angle phi, HV0 best-responding, IDM behind."""
     v_l = scenario.speed_limit_mps
     ctrl = StackelbergController(weights=config.weights, svo=config.svo, tau_h=config.tau_h_s,
-                                 speed_limit=v_l, standstill_gap_m=config.ds_m)
+                                 speed_limit=v_l, standstill_gap_m=config.ds_m,
+                                 solver=config.solver)
+    av: StackelbergController | AdaptiveAVFollower = ctrl
+    if config.adapt:
+        def make(belief: Belief) -> StackelbergController:
+            return StackelbergController(weights=belief.weights, svo=config.svo,
+                                         tau_h=belief.tau_h_s, speed_limit=v_l,
+                                         standstill_gap_m=belief.ds_m, solver=config.solver)
+
+        prior = Belief(t_s=0.0, weights=config.weights, tau_h_s=config.tau_h_s,
+                       ds_m=config.ds_m)
+        av = AdaptiveAVFollower(make, OnlineIRL(prior, v_l, model=ctrl.model))
     t0 = time.perf_counter()
     with threadpool_limits(1):
-        trace = simulate(scenario.pv_speed_mps, ctrl, hv0_follower(config.hv0, ctrl, v_l),
+        trace = simulate(scenario.pv_speed_mps, av, hv0_follower(config.hv0, ctrl, v_l),
                          IDMParams(desired_speed_mps=v_l), keep_plans=keep_plans,
                          progress=progress)
+    beliefs = tuple(av.beliefs) if isinstance(av, AdaptiveAVFollower) else ()
+    rejected = sum(p.rejected_walks for p in trace.plans) if keep_plans else (
+        ctrl.rejected_walks if not config.adapt else None)
     return RunResult(run_id=uuid.uuid4().hex[:12], scenario=scenario.name, config=config,
                      speed_limit_mps=v_l, trace=trace, metrics=compute_metrics(trace),
-                     wall_s=time.perf_counter() - t0)
+                     wall_s=time.perf_counter() - t0, beliefs=beliefs,
+                     extra={"rejected_walks": rejected})
 
 
 def hv0_follower(hv0: HV0Model, ctrl: StackelbergController, speed_limit_mps: float
@@ -172,31 +202,69 @@ RecordHook = Callable[[RunResult, Path], str]
 def _run_task(args: tuple[Scenario, RunConfig, Path | None, RecordHook | None]) -> RunResult:
     scenario, config, record_dir, record = args
     result = run_scenario(scenario, config, keep_plans=record is not None)
+    if result.beliefs:
+        result.extra["beliefs"] = {
+            "t_s": np.array([b.t_s for b in result.beliefs]),
+            **{name: np.array([b.weights.as_dict()[name] for b in result.beliefs])
+               for name in result.beliefs[0].weights.as_dict()},
+            "tau_h_s": np.array([b.tau_h_s for b in result.beliefs]),
+            "ds_m": np.array([b.ds_m for b in result.beliefs])}
     if record is not None and record_dir is not None:
         path = record(result, record_dir)
         result = replace(result, rrd_path=path, trace=replace(result.trace, plans=[]))
     return result
 
 
+def _ignore_sigint() -> None:
+    """Worker processes leave Ctrl-C to the driver (one message, no traceback per worker)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def matrix_tasks(scenarios: Sequence[Scenario], configs: Sequence[RunConfig],
+                 record_dir: Path | None = None, record: RecordHook | None = None
+                 ) -> list[tuple[Scenario, RunConfig, Path | None, RecordHook | None]]:
+    """The (scenario, config) tasks of a sweep in their stable order (scenario-major)."""
+    return [(s, c, record_dir, record) for s in scenarios for c in configs]
+
+
 def run_matrix(scenarios: Sequence[Scenario], configs: Sequence[RunConfig], *, workers: int = 1,
                record_dir: Path | None = None, record: RecordHook | None = None,
-               progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
-    """All (scenario, config) runs, in ``workers`` processes when > 1, in a stable order;
-    ``progress(done, total)`` after each finished run."""
-    tasks = [(s, c, record_dir, record) for s in scenarios for c in configs]
+               progress: Callable[[int, int], None] | None = None, engine: str = "local",
+               ray_address: str | None = None,
+               on_batch: Callable[[list[RunResult]], None] | None = None) -> list[RunResult]:
+    """All (scenario, config) runs in a stable order: in this process (``workers`` <= 1), a
+    process pool, or Ray tasks (``engine="ray"``, on a local Ray or the cluster at
+    ``ray_address``). ``on_batch(results)`` receives each batch of finished runs in this
+    process (the driver: the only writer of the database); ``progress(done, total)`` follows."""
+    if engine not in ("local", "ray"):
+        raise ValueError(f"engine must be local or ray, got {engine!r}")
+    tasks = matrix_tasks(scenarios, configs, record_dir, record)
     results: list[RunResult | None] = [None] * len(tasks)
-    if workers <= 1 or len(tasks) == 1:
+    done = 0
+
+    def finished(batch: list[tuple[int, RunResult]]) -> None:
+        nonlocal done
+        for i, r in batch:
+            results[i] = r
+        done += len(batch)
+        if on_batch is not None:
+            on_batch([r for _, r in batch])
+        if progress is not None:
+            progress(done, len(tasks))
+
+    if engine == "ray":
+        from .ray_engine import ray_batches
+
+        for batch in ray_batches(tasks, _run_task, workers=max(1, workers), address=ray_address):
+            finished(batch)
+    elif workers <= 1 or len(tasks) == 1:
         for i, task in enumerate(tasks):
-            results[i] = _run_task(task)
-            if progress is not None:
-                progress(i + 1, len(tasks))
+            finished([(i, _run_task(task))])
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint) as pool:
             futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
-            for done, fut in enumerate(as_completed(futures), start=1):
-                results[futures[fut]] = fut.result()
-                if progress is not None:
-                    progress(done, len(tasks))
+            for fut in as_completed(futures):
+                finished([(futures[fut], fut.result())])
     return [r for r in results if r is not None]
 
 
@@ -212,7 +280,12 @@ def store_runs(store: Store, results: Sequence[RunResult]) -> None:
                 "run_id": r.run_id, "scenario": r.scenario, "svo": r.config.svo,
                 "fit_id": r.config.fit_id, "config": json.dumps(cfg), "rrd_path": r.rrd_path,
                 "sweep_id": r.sweep_id, "av_model": r.config.av_model,
-                "hv0_model": r.config.hv0_model}]))
+                "hv0_model": r.config.hv0_model,
+                "adaptation": None if not r.config.adapt else json.dumps(r.adaptation())}]))
+            if r.beliefs:
+                store.insert_frame("run_beliefs", pd.DataFrame([
+                    {"run_id": r.run_id, "t_s": b.t_s, **b.weights.as_dict(),
+                     "tau_h_s": b.tau_h_s, "ds_m": b.ds_m} for b in r.beliefs]))
             store.insert_frame("run_metrics", pd.DataFrame([
                 {"run_id": r.run_id, "vehicle": name, "mean_gap_m": v.mean_gap_m,
                  "mean_time_headway_s": v.mean_time_headway_s, "min_gap_m": v.min_gap_m,

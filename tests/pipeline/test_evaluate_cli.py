@@ -116,3 +116,24 @@ def test_run_sweep_is_what_evaluate_runs(tmp_path: Path) -> None:
         run_sweep(db, pv_csv=csv, svo=[0.0], record=False, fit_id="irl-missing")
     with Store(db, read_only=True) as st:
         assert len(st.query("SELECT run_id FROM runs")) == 2   # failed calls stored nothing
+
+
+def test_solver_backends_through_evaluate(tmp_path: Path) -> None:
+    """`evaluate --solver osqp|cvxpy`: the design card's path runs the same loop; its runs
+    match DAQP's (the piece QPs agree to about 1e-12, tests/controllers)."""
+    csv = _profile(tmp_path / "pv.csv", seconds=5.0)
+    docs = {}
+    for solver in ("daqp", "osqp", "cvxpy"):
+        res = CliRunner().invoke(app, ["evaluate", "--svo", "pi/4", "--json", "--db",
+                                       str(tmp_path / f"{solver}.duckdb"), "--pv-csv", str(csv),
+                                       "--no-record", "--workers", "1", "--solver", solver])
+        assert res.exit_code == 0, res.output
+        docs[solver] = json.loads(res.stdout)["runs"][0]
+        assert docs[solver]["solver"]["backend"] == solver
+    for solver in ("osqp", "cvxpy"):
+        for name, v in docs[solver]["vehicles"].items():
+            assert v["mean_gap_m"] == pytest.approx(docs["daqp"]["vehicles"][name]["mean_gap_m"],
+                                                    abs=1e-6)
+    bad = CliRunner().invoke(app, ["evaluate", "--solver", "gurobi", "--db",
+                                   str(tmp_path / "x.duckdb"), "--no-record"])
+    assert bad.exit_code == 2 and "--solver" in bad.stderr
