@@ -19,17 +19,26 @@ def bilevel_objective(svo: float, tracking_cost: float, v_human: np.ndarray,
     return float(np.cos(svo) * tracking_cost + np.sin(svo) * c_c)
 
 
+# The previous-shifted rung serves at most this many steps in a row (0.5 s); then the egoistic
+# plan. Without the cap an AV whose model of the human is violated by what it observes (HV0
+# closer than the believed d_s, so every best response is soft) replayed a standstill plan
+# forever behind a PV that drove away (found in the model-mismatch study, issue 11).
+MAX_SHIFTED_STEPS = 5
+
+
 @dataclass(frozen=True)
 class WarmStart:
     """What one control step hands the next. ``pattern``: where the next step starts (already
     shifted), None to start from the egoistic plan's best response. ``on_kink``: the last
     solved step ended in the walk (its optimum on a kink of the best response), so the next
     step walks instead of running the fixed point; a fallback step keeps it. ``previous_u``:
-    the last applied plan (the previous-shifted rung)."""
+    the last applied plan (the previous-shifted rung); ``shifted_steps``: how many steps in a
+    row it has already been shifted (the rung is used for at most ``MAX_SHIFTED_STEPS``)."""
 
     pattern: Pattern | None = None
     on_kink: bool = False
     previous_u: np.ndarray | None = None
+    shifted_steps: int = 0
 
 
 @dataclass(frozen=True)

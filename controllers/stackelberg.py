@@ -50,7 +50,14 @@ from threadpoolctl import ThreadpoolController
 
 from . import qp
 from .av import AVQP, AVInstant, AVPlan, EgoisticController, speed_cap
-from .bilevel import Candidate, Iterate, PieceSolution, WarmStart, bilevel_objective
+from .bilevel import (
+    MAX_SHIFTED_STEPS,
+    Candidate,
+    Iterate,
+    PieceSolution,
+    WarmStart,
+    bilevel_objective,
+)
 from .human import HumanPlan, HumanPlanner, HumanQP
 from .model import LongitudinalModel, shift_inputs
 from .params import AVParams, HumanParams, HumanWeights
@@ -435,16 +442,19 @@ class StackelbergController:
                                    previous_u=u.copy())
         else:
             status = "fallback"
-            if warm.previous_u is not None:
+            shifted = 0
+            if warm.previous_u is not None and warm.shifted_steps < MAX_SHIFTED_STEPS:
                 u = shift_inputs(warm.previous_u)
                 fallback = "previous-shifted"
+                shifted = warm.shifted_steps + 1
             else:
                 u, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
                 fallback = "egoistic"
             av_states, certificate = self._certify(h_x0, u, av_x0, pv)
             u_h = certificate.u          # no KKT prediction: the plan is not certified
             br_error = float("nan")
-            self._warm = WarmStart(pattern=None, on_kink=warm.on_kink, previous_u=u.copy())
+            self._warm = WarmStart(pattern=None, on_kink=warm.on_kink, previous_u=u.copy(),
+                                   shifted_steps=shifted)
         human_states = self.model.predict(h_x0, u_h, np.maximum(av_states[:n, 1], 0.0))
         elapsed = time.perf_counter() - t0
         cost = self.bilevel_cost(av_x0, pv, u, human_states[1:, 1])

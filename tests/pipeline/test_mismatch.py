@@ -74,3 +74,20 @@ def test_hv0_idm_runs_collision_free_over_stop_and_go(tmp_path: Path) -> None:
     bad = CliRunner().invoke(app, ["evaluate", "--db", str(db), "--svo", "0", "--hv0",
                                    "weights:1,2", "--no-record"])
     assert bad.exit_code == 2 and "--hv0" in bad.stderr
+
+
+def test_a_human_closer_than_the_believed_d_s_does_not_freeze_the_av() -> None:
+    """HV0's true d_s is 3 m, the AV believes 5 m: every best response the AV computes is
+    soft, so its piece search fails. The fallback ladder used to replay the previous
+    (standstill) plan forever; now it shifts it for at most 0.5 s, then plans egoistically."""
+    run = run_sweep(Path("unused.duckdb"), scenarios=_urban(), svo=[math.pi / 4], record=False,
+                    store=False, workers=1, av_model="default",
+                    hv0="weights:4,0.01,1.5,0.8,1.4,3.0").runs[0]
+    tr = run.trace
+    assert tr.speed_mps[:, 0].max() > 8.0          # it follows the PV out of the first stop
+    assert np.all(tr.gap_m > 0)
+    assert tr.gap_m[:, 0].min() >= 5.0 - 1e-6
+    codes = np.bincount(tr.fallback, minlength=6)
+    assert codes[3] > 0                            # egoistic rung reached, counted
+    runs_of_shift = np.diff(np.flatnonzero(np.diff(np.r_[0, tr.fallback == 2, 0])))[::2]
+    assert runs_of_shift.max() <= 5
