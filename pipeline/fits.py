@@ -269,12 +269,15 @@ def _insert(store: Store, fit_id: str, w: HumanWeights, tau_h_s: float, ds_m: fl
     store.con.execute(
         "INSERT INTO irl_fits (fit_id, acceleration, desired_speed, relative_speed, "
         "relative_distance, tau_h_s, ds_m, speed_limit_mps, horizon, data, "
-        "log_likelihood, method, options, validation, code_version) "
-        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+        "log_likelihood, method, options, validation, code_version, created_at) "
+        "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         [fit_id, w.acceleration, w.desired_speed, w.relative_speed, w.relative_distance,
          tau_h_s, ds_m, limit, horizon, json.dumps(data), log_likelihood, method,
          json.dumps(options), None if validation is None else json.dumps(validation.as_dict()),
-         __version__],
+         __version__,
+         # the time of this insert (not the transaction's start, which two fits stored in one
+         # transaction share): "the newest fit" is then the one stored last
+         datetime.now(UTC)],
     ).fetchall()
 
 
