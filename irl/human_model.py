@@ -6,7 +6,11 @@ d_s and tau_H (DESIGN.md, IRL) are estimated from the training events unless pin
 - d_s (``DS_ESTIMATOR``, default ``percentile``): the ``DS_PERCENTILE``-th percentile of the
   training gaps, floored at ``DS_FLOOR_M``. d_s is the human's hard floor d_H >= d_s in the
   QP (eq. 19), so it must sit at the bottom of the observed gaps: with Table I's 5 m, 14% of
-  the I-80 training gaps lie below the floor. ``table-i`` keeps 5 m.
+  the I-80 training gaps lie below the floor. But d_s is the gap kept at standstill: events
+  that never slow down (fewer than ``DS_MIN_LOW_SAMPLES`` samples below ``DS_LOW_SPEED_MPS``)
+  say nothing about it, and then Table I's 5 m stays. (Without that rule the percentile read
+  the bundled simulator drivers, d_s = 5 m at 12-22 m/s, as d_s = 12 m with tau_H = 0.51 s,
+  and the commute's HV0 gap cut fell from -59% to -18%.) ``table-i`` always keeps 5 m.
 - tau_H (``TAU_ESTIMATOR``, default ``median-line``): with d_s fixed, the median over the
   samples faster than 5 m/s of (gap - d_s) / speed: the desired gap d_s + tau_H v of f_rd then
   runs through the middle of the observed (speed, gap) cloud, which is where an |.| penalty
@@ -58,6 +62,8 @@ DS_ESTIMATOR: DsEstimator = "percentile"
 TAU_ESTIMATOR: TauEstimator = "median-line"
 DS_PERCENTILE = 1.0
 DS_FLOOR_M = 0.5
+DS_LOW_SPEED_MPS = 2.0
+DS_MIN_LOW_SAMPLES = 20
 
 
 def _pooled(events: Sequence[EventSamples], name: str) -> np.ndarray:
@@ -72,11 +78,13 @@ def estimate_ds(events: Sequence[EventSamples], estimator: DsEstimator = DS_ESTI
         return DEFAULT_STANDSTILL_GAP_M
     if estimator != "percentile":
         raise ValueError(f"unknown d_s estimator {estimator!r}")
-    gaps = _pooled(events, "gap_m")
-    gaps = gaps[np.isfinite(gaps)]
-    if gaps.size == 0:
+    gaps, speeds = _pooled(events, "gap_m"), _pooled(events, "speed_mps")
+    ok = np.isfinite(gaps) & np.isfinite(speeds)
+    if not ok.any():
         raise ValueError("cannot estimate d_s: the events have no finite gaps")
-    return max(float(np.percentile(gaps, DS_PERCENTILE)), DS_FLOOR_M)
+    if np.count_nonzero(ok & (speeds < DS_LOW_SPEED_MPS)) < DS_MIN_LOW_SAMPLES:
+        return DEFAULT_STANDSTILL_GAP_M
+    return max(float(np.percentile(gaps[ok], DS_PERCENTILE)), DS_FLOOR_M)
 
 
 def estimate_tau(events: Sequence[EventSamples], ds_m: float,

@@ -29,15 +29,17 @@ def _event(event_id: int, gap: np.ndarray, speed: np.ndarray, lead: np.ndarray |
 
 
 def test_ds_is_the_first_percentile_of_gaps_and_tau_the_median_line() -> None:
-    # 101 samples at 10 m/s with gaps 2..22 m: p1 of the gaps is 2.2 m; the median of
-    # (gap - d_s) / v is (12 - 2.2) / 10 = 0.98 s.
+    # 101 samples with gaps 2..22 m (step 0.2 m), the first 25 at 1 m/s (the driver slows
+    # down, so d_s is observable), the other 76 at 10 m/s: p1 of the gaps is 2.2 m; the median
+    # of (gap - d_s) / v over the 76 fast samples (gaps 7..22 m) is (14.5 - 2.2) / 10 = 1.23 s.
     gap = np.linspace(2.0, 22.0, 101)
-    event = _event(1, gap, np.full(101, 10.0))
+    event = _event(1, gap, np.r_[np.full(25, 1.0), np.full(76, 10.0)])
     ds = estimate_ds([event])
     assert ds == pytest.approx(2.2)
-    assert estimate_tau([event], ds) == pytest.approx(0.98)
+    assert estimate_tau([event], ds) == pytest.approx(1.23)
     assert estimate_ds([event], "table-i") == 5.0  # Table I's d_s
-    assert estimate_tau([event], ds, "percentile") == pytest.approx(0.3)  # p5 of gap/v
+    # p5 of gap / v over the fast samples: 0.70 + 0.05 * 75 * 0.02 = 0.775 s
+    assert estimate_tau([event], ds, "percentile") == pytest.approx(0.775)
     with pytest.raises(ValueError, match="1 m/s"):
         estimate_tau([_event(2, gap, np.zeros(101))], ds)
 
@@ -128,3 +130,20 @@ def test_refine_never_worsens_the_training_replay(demos: list[EventSamples]) -> 
     assert res.final_rmse_m <= res.start_rmse_m
     assert res.ds_m == 3.0 and res.weights.acceleration == 1.0  # pinned d_s, kept scale
     assert res.n_evaluations <= 9
+
+
+def test_d_s_is_not_read_from_events_that_never_slow_down() -> None:
+    """d_s is the standstill gap: drivers at 12-22 m/s (the bundled simulator demos' case)
+    keep Table I's 5 m instead of the bottom of their gap cloud (which would be ~12 m)."""
+    from socialav.irl.demos import EventSamples
+    from socialav.irl.human_model import estimate_ds
+
+    t = np.arange(600) * 0.1
+    speed = 17.0 + 5.0 * np.sin(t / 8.0)
+    cruising = EventSamples(1, t, 5.0 + 1.0 * speed, speed, np.zeros_like(t), speed,
+                            np.full_like(t, 22.0))
+    assert estimate_ds([cruising]) == 5.0
+    stop = np.clip(speed - 15.0, 0.0, None)          # a third of the samples at standstill
+    stopping = EventSamples(2, t, 2.0 + 1.0 * stop, stop, np.zeros_like(t), stop,
+                            np.full_like(t, 22.0))
+    assert estimate_ds([stopping]) == pytest.approx(2.0, abs=1e-9)
