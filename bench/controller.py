@@ -200,15 +200,7 @@ def perturbation_check(ctrl: StackelbergController, human: HumanPlanner, av_x0: 
                        rng: np.random.Generator) -> tuple[int, int, float]:
     """Random directions in the null space of the active AV bounds, steps 1e-3 and 1e-2:
     (evaluated, improving by > 1e-7 relative, best relative improvement)."""
-    _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
-    n = u.shape[0]
-    a = np.vstack([np.eye(n), ctrl.avqp.G])
-    val = a @ u
-    act = (val - lo <= 1e-7) | (hi - val <= 1e-7)
-    basis = np.eye(n)
-    if act.any():
-        _, sv, vt = np.linalg.svd(a[act])
-        basis = vt[int(np.sum(sv > 1e-9)):].T
+    basis = ctrl.avqp.active_null_space(av_x0, pv, u)
     evaluated = improved = 0
     best = 0.0
     for _ in range(10 if basis.shape[1] else 0):

@@ -178,6 +178,20 @@ class AVQP:
         val = np.concatenate([u, self.G @ u])
         return float(np.maximum(np.maximum(lo - val, val - hi), 0.0).max())
 
+    def active_null_space(self, x0: np.ndarray, pv_speed: np.ndarray, u: np.ndarray,
+                          tol: float = 1e-7) -> np.ndarray:
+        """An orthonormal basis (N, k) of the input directions that keep every bound active at
+        u (within ``tol``) unchanged: a small step along them stays feasible."""
+        _, lo, hi = self.vectors(x0, pv_speed)
+        n = u.shape[0]
+        a = np.vstack([np.eye(n), self.G])
+        val = a @ u
+        act = (val - lo <= tol) | (hi - val <= tol)
+        if not act.any():
+            return np.eye(n)
+        _, sv, vt = np.linalg.svd(a[act])
+        return np.asarray(vt[int(np.sum(sv > 1e-9)):].T)
+
 
 def speed_cap(params: AVParams, pv_speed: np.ndarray) -> float:
     """v_max of the AV: the configured cap, else max of the PV preview (Table I)."""

@@ -376,18 +376,6 @@ def platoon(av: AVController | Follower, hv0: HumanPlanner | Follower, idm: IDMP
     return chain + [(name, IDMFollower(idm)) for name in FOLLOWERS[2:]]
 
 
-def initial_state(pv_speed0: float, av: AVParams, human: HumanParams, idm: IDMParams
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Gaps and speeds of the five followers at t = 0 (all at the PV's speed, equilibrium gaps)."""
-    v = float(pv_speed0)
-    gaps = np.array([
-        av.standstill_gap_m + av.tau_r_s * v,
-        human.standstill_gap_m + human.tau_h_s * v,
-        *(IDMFollower(idm).equilibrium_state(v)[0] for _ in FOLLOWERS[2:]),
-    ])
-    return gaps, np.full(5, v)
-
-
 def simulate(pv_speed: np.ndarray, av: AVController | Follower, human: HumanPlanner | Follower,
              idm: IDMParams, *, keep_plans: bool = False, reuse_certificate: bool = True,
              progress: Callable[[int, int], None] | None = None) -> Trace:

@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.optimize import minimize
@@ -193,5 +193,5 @@ class AdaptiveAVFollower(AVFollower):
             extra = time.perf_counter() - t0
         d = super().decide(state, ahead, behind)
         if extra and math.isfinite(extra):
-            d = Decision(**{**d.__dict__, "solve_time_s": d.solve_time_s + extra})
+            d = replace(d, solve_time_s=d.solve_time_s + extra)
         return d

@@ -145,9 +145,10 @@ def require_numeric(
 
 
 def require_within(frame: pd.DataFrame, limits: dict[str, float], path: Path, *,
-                   header_lines: int = 1) -> None:
+                   header_lines: int = 1, units: str = "") -> None:
     """Numeric columns within |value| <= limit (limits far beyond any road vehicle, so only a
-    unit or corruption error trips them); an InputError names the line and the column."""
+    unit or corruption error trips them); an InputError names the line and the column, and
+    ``units`` (e.g. "feet") when the limits are not in SI."""
     for col, limit in limits.items():
         if col not in frame.columns:
             continue
@@ -155,8 +156,9 @@ def require_within(frame: pd.DataFrame, limits: dict[str, float], path: Path, *,
         bad = np.abs(values) > limit
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
+            where = f" in {units} units" if units else ""
             raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is out "
-                             f"of range (|value| <= {limit:g})", path)
+                             f"of range (|value| <= {limit:g}{where})", path)
 
 
 def event_table(samples: pd.DataFrame, extra: pd.DataFrame) -> pd.DataFrame:

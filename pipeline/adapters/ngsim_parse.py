@@ -27,6 +27,7 @@ from .base import (
     read_csv_bytes,
     require_columns,
     require_numeric,
+    require_within,
 )
 
 COLUMNS_18 = (
@@ -186,13 +187,7 @@ def _require_plausible(frame: pd.DataFrame, path: Path, header_lines: int) -> No
             i = int(np.flatnonzero(bad)[0])
             raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is not "
                              "a valid integer", path)
-    for col, limit in MAX_ABS.items():
-        values = frame[col].to_numpy(dtype=float)
-        bad = np.abs(values) > limit
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise InputError(f"line {i + 1 + header_lines}: {col} {float(values[i])!r} is out of "
-                             f"range (|value| <= {limit:g} in feet units)", path)
+    require_within(frame, MAX_ABS, path, header_lines=header_lines, units="feet")
 
 
 def first_row_per_key(

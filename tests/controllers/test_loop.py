@@ -4,20 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from socialav.controllers import HumanParams, HumanPlanner, IDMParams
+from socialav.controllers import EgoisticController, HumanParams, HumanPlanner, IDMParams
 from socialav.controllers.idm import idm_acceleration, idm_step
 from socialav.controllers.loop import (
     HumanFollower,
     IDMFollower,
-    initial_state,
     preview,
     run_loop,
+    simulate,
 )
 from socialav.controllers.params import AVParams
 
 
 def test_initial_state_is_each_vehicles_equilibrium() -> None:
-    gaps, speeds = initial_state(20.0, AVParams(), HumanParams(), IDMParams())
+    """Row 0 of a platoon run: every follower at the PV's speed, at its own equilibrium."""
+    trace = simulate(np.full(2, 20.0), EgoisticController(AVParams()),
+                     HumanPlanner(HumanParams()), IDMParams())
+    gaps, speeds = trace.gap_m[0], trace.speed_mps[0]
     assert gaps[0] == 5.0 + 1.2 * 20.0         # CTH policy, Table I
     assert gaps[1] == 5.0 + 1.0 * 20.0         # d_s + tau_H v
     assert np.all(speeds == 20.0)

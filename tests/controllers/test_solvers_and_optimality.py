@@ -75,15 +75,7 @@ def feasible_directions(ctrl: StackelbergController, av_x0: np.ndarray, pv: np.n
                         ) -> list[np.ndarray]:
     """Random unit directions in the null space of the AV's active bounds at u (so a small
     step along them keeps every AV constraint satisfied)."""
-    _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
-    a = np.vstack([np.eye(N), ctrl.avqp.G])
-    val = a @ u
-    act = (val - lo <= 1e-7) | (hi - val <= 1e-7)
-    basis = np.eye(N)
-    if act.any():
-        _, sv, vt = np.linalg.svd(a[act])
-        rank = int(np.sum(sv > 1e-9))
-        basis = vt[rank:].T
+    basis = ctrl.avqp.active_null_space(av_x0, pv, u)
     out = []
     for _ in range(count):
         if basis.shape[1] == 0:

@@ -73,6 +73,11 @@ def test_gz_with_a_valid_header_and_a_corrupt_body_is_exit_2(db: Path, tmp_path:
         data[i] ^= 0xFF
     bad = tmp_path / "trajectories-0400-0415.txt.gz"
     bad.write_bytes(bytes(data))
+    _assert_refused_as_corrupt(db, bad)
+
+
+def _assert_refused_as_corrupt(db: Path, bad: Path) -> None:
+    """Ingesting ``bad`` exits 2 with one line naming the file as corrupt; db unchanged."""
     before = sha(db)
     code, err = cli("ingest", bad, "--db", db)
     assert code == 2, err
@@ -89,12 +94,7 @@ def test_zip_with_a_corrupt_member_is_exit_2(db: Path, tmp_path: Path) -> None:
     for i in range(5000, 60_000, 1013):  # inside the member's deflate stream
         data[i] ^= 0x5A
     bad.write_bytes(bytes(data))
-    before = sha(db)
-    code, err = cli("ingest", bad, "--db", db)
-    assert code == 2, err
-    line = one_error_line(err)
-    assert line.startswith(f"error: {bad}: ") and "corrupt" in line
-    assert sha(db) == before
+    _assert_refused_as_corrupt(db, bad)
 
 
 # -- the store writes only to an empty or a socialav database ------------------------------
