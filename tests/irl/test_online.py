@@ -44,20 +44,37 @@ def _human(weights: HumanWeights, tau: float, ds: float) -> HumanPlanner:
 
 
 def test_a_known_follower_is_recovered_in_closed_loop() -> None:
+    """Issue 11's belief targets: weight direction cosine >= 0.95 and tau_H within 25% by the
+    end of the run, a first useful estimate (cosine >= 0.95) within 30 s; from the default
+    prior (cosine 0.68 with this human)."""
     prior = Belief(0.0, DEFAULT_HUMAN_WEIGHTS, 1.0, 5.0)
     av = _adaptive(prior)
     with threadpool_limits(1):
         simulate(_profile(), av, _human(TRUE, 0.8, 4.0), IDMParams(desired_speed_mps=V_L))
     last = av.beliefs[-1]
     assert len(av.beliefs) > 40                       # a refit every 3 s from 10 s on
+    assert cosine(prior.weights, TRUE) < 0.7
+    assert cosine(last.weights, TRUE) >= 0.95
     assert last.tau_h_s == pytest.approx(0.8, rel=0.02)
     assert last.ds_m == pytest.approx(4.0, abs=0.1)
-    # the weights' direction (their scale does not matter to the QP) moves toward the truth
-    # within the first 30 s. (Later, on the highway part, it drifts away again: cosine 0.52
-    # at 200 s; the issue-11 note has the numbers. Not asserted as a success here.)
-    assert cosine(prior.weights, TRUE) < 0.7
-    first_useful = next(b.t_s for b in av.beliefs if cosine(b.weights, TRUE) > 0.85)
+    first_useful = next(b.t_s for b in av.beliefs if cosine(b.weights, TRUE) >= 0.95)
     assert first_useful <= 30.0
+    # ... and it stays useful: every later belief keeps cosine >= 0.95
+    assert all(cosine(b.weights, TRUE) >= 0.95 for b in av.beliefs if b.t_s >= first_useful)
+
+
+def test_the_laplace_estimator_is_still_selectable() -> None:
+    """method="laplace": the fit-irl likelihood path (kept for comparison) runs and reads
+    tau_H / d_s from the equilibrium regression."""
+    prior = Belief(0.0, DEFAULT_HUMAN_WEIGHTS, 1.0, 5.0)
+    av = AdaptiveAVFollower(lambda _b: EgoisticController(v_max_mps=V_L),
+                            OnlineIRL(prior, V_L, method="laplace"))
+    with threadpool_limits(1):
+        simulate(_profile(), av, _human(TRUE, 0.8, 4.0), IDMParams(desired_speed_mps=V_L))
+    assert len(av.beliefs) > 40
+    assert av.beliefs[-1].tau_h_s == pytest.approx(0.8, rel=0.05)
+    with pytest.raises(ValueError, match="method"):
+        OnlineIRL(prior, V_L, method="nope")  # type: ignore[arg-type]
 
 
 class _SwitchingHuman:
@@ -95,6 +112,9 @@ def test_a_follower_that_changes_mid_run_is_tracked() -> None:
         simulate(highway, av, hv0, IDMParams(desired_speed_mps=V_L))
     before = [b for b in av.beliefs if 130.0 <= b.t_s <= 150.0]
     assert before and before[-1].tau_h_s == pytest.approx(1.4, rel=0.05)
-    last = av.beliefs[-1]
-    assert last.tau_h_s == pytest.approx(0.8, rel=0.05)
-    assert last.ds_m == pytest.approx(4.0, abs=0.3)
+    assert before[-1].ds_m == pytest.approx(6.0, abs=0.3)
+    # tracked within a minute of the change (measured: 43 s)
+    after = [b for b in av.beliefs if b.t_s >= 210.0]
+    assert after and all(b.tau_h_s == pytest.approx(0.8, rel=0.05) for b in after)
+    assert all(b.ds_m == pytest.approx(4.0, abs=0.3) for b in after)
+    assert all(cosine(b.weights, TRUE) >= 0.95 for b in after)
