@@ -91,3 +91,41 @@ def test_a_human_closer_than_the_believed_d_s_does_not_freeze_the_av() -> None:
     assert codes[3] > 0                            # egoistic rung reached, counted
     runs_of_shift = np.diff(np.flatnonzero(np.diff(np.r_[0, tr.fallback == 2, 0])))[::2]
     assert runs_of_shift.max() <= 5
+
+
+def test_the_mismatch_study_cli_writes_its_report_and_stores_one_sweep_per_mode(
+        tmp_path: Path) -> None:
+    """`socialav mismatch`: known / belief / belief+adapt per true follower (an IDM has no
+    known row), the rows as JSON, mismatch.md/.csv and the belief figure, one stored sweep per
+    (follower, mode), no collision; the adaptive AV predicts the stranger better."""
+    db, out = tmp_path / "m.duckdb", tmp_path / "out"
+    res = CliRunner().invoke(app, ["mismatch", "--hv0", OTHER, "--hv0", "idm", "--steps", "300",
+                                   "--db", str(db), "--out", str(out), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    rows = {(r["follower"], r["av_plans_with"]): r for r in doc["rows"]}
+    assert set(rows) == {(OTHER, "truth"), (OTHER, "belief"), (OTHER, "belief+adapt"),
+                         ("idm", "belief"), ("idm", "belief+adapt")}
+    assert rows[(OTHER, "truth")]["kept_pct"] == pytest.approx(100.0)
+    assert rows[(OTHER, "belief+adapt")]["prediction_error_mps2"] < \
+        rows[(OTHER, "belief")]["prediction_error_mps2"]
+    assert all(r["min_gap_m"] > 0 for r in doc["rows"])
+    assert 0.0 < rows[(OTHER, "belief+adapt")]["belief_cosine"] <= 1.0
+    assert rows[("idm", "belief")]["kept_pct"] is None        # NaN: no known IDM row
+    for name in ("mismatch.md", "mismatch.csv", "fig_belief.png"):
+        assert (out / name).stat().st_size > 0
+    assert "## Model mismatch" in (out / "mismatch.md").read_text()
+    import duckdb
+
+    with duckdb.connect(str(db), read_only=True) as con:
+        sweeps = {r[0] for r in con.execute("SELECT sweep_id FROM runs").fetchall()}
+        assert sweeps == {r["sweep_id"] for r in doc["rows"]}
+        assert con.execute("SELECT count(*) FROM run_beliefs").fetchone()[0] > 0
+
+
+def test_the_mismatch_study_rejects_bad_input(tmp_path: Path) -> None:
+    db = tmp_path / "m.duckdb"
+    res = CliRunner().invoke(app, ["mismatch", "--hv0", "weights:1,2", "--db", str(db)])
+    assert res.exit_code == 2
+    assert "--hv0" in res.output
+    assert not db.exists()

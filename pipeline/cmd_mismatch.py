@@ -1,0 +1,59 @@
+"""`socialav mismatch`: the model-mismatch study of issue 11 (pipeline/mismatch.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from .cmd_common import DbOption, echo_json, stderr_progress, user_errors
+from .mismatch import (
+    DEFAULT_STEPS,
+    commute_head,
+    event_followers,
+    mismatch_study,
+    write_mismatch_report,
+)
+from .store import DEFAULT_DB
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("mismatch")
+    def mismatch_command(
+        hv0: list[str] = typer.Option(  # noqa: B008
+            [], "--hv0", help="A true follower: a SPEC (default, fit:ID, weights:...) or idm; "
+                              "repeat for several."),
+        event_fits: str | None = typer.Option(
+            None, "--event-fits",
+            help="SQL WHERE over events: also face humans fitted one per matching event."),
+        max_events: int = typer.Option(3, "--max-events", min=1,
+                                       help="At most this many --event-fits events."),
+        belief: str = typer.Option("default", "--belief",
+                                   help="What the AV believes (SPEC, as evaluate --av-model)."),
+        steps: int = typer.Option(DEFAULT_STEPS, "--steps", min=100,
+                                  help="Steps of the commute to run (0.1 s each)."),
+        workers: int = typer.Option(2, "--workers", min=1, help="Processes per sweep."),
+        out: Path = typer.Option(Path("report"), "--out",  # noqa: B008
+                                 help="Folder for mismatch.md, mismatch.csv, fig_belief.png."),
+        db: DbOption = Path(DEFAULT_DB),
+        as_json: bool = typer.Option(False, "--json", help="Print the rows as JSON."),
+    ) -> None:
+        """Known human vs the AV's belief vs the belief with online IRL, per true follower:
+        HV0 gap and time-headway cut (prosocial vs egoistic), share of the benefit kept,
+        prediction error, min gaps; one figure of the belief converging."""
+        with user_errors(), stderr_progress("mismatch") as progress:
+            followers = list(hv0)
+            if event_fits is not None:
+                followers += event_followers(db, event_fits, limit=max_events,
+                                             progress=progress)
+            if not followers:
+                followers = ["default", "idm"]
+            study = mismatch_study(db, followers, belief=belief, scenario=commute_head(steps),
+                                   workers=workers, progress=progress)
+            files = write_mismatch_report(study, db, out)
+        if as_json:
+            echo_json({"belief": study.belief, "scenario": study.scenario,
+                       "rows": study.table().to_dict(orient="records")})
+        else:
+            for path in files:
+                typer.echo(str(path))
