@@ -108,12 +108,13 @@ def predicted_inputs(params: HumanParams, samples: StepSamples,
 
 def fit_one_step(samples: StepSamples, prior: OneStepPrior, speed_limit_mps: float, *,
                  starts: Sequence[Guess] = (), model: LongitudinalModel | None = None,
-                 noise_mps2: float = 0.05, max_iterations: int = 6) -> OneStepFit:
+                 noise_mps2: float = 0.05, max_iterations: int = 6,
+                 fixed_ds_m: float | None = None) -> OneStepFit:
     """MAP estimate of (weight direction, tau_H, d_s) from ``samples`` (module docstring):
     a trust-region least-squares run of at most ``max_iterations`` steps from each of
     ``starts`` (default: the prior's centre), the lowest MAP cost kept. The method never
     raises the cost of its start, so a warm start from the current belief can only improve
-    the fit of the window."""
+    the fit of the window. ``fixed_ds_m``: d_s is known (not fitted)."""
     model = model if model is not None else LongitudinalModel()
     if samples.size == 0:
         raise ValueError("fit_one_step needs at least one sample")
@@ -125,10 +126,19 @@ def fit_one_step(samples: StepSamples, prior: OneStepPrior, speed_limit_mps: flo
     theta_prior = np.r_[np.zeros(3), np.log(c.tau_h_s), np.log(c.ds_m)]
     sigma = np.r_[np.full(3, prior.sigma_log_weights), prior.sigma_log_tau,
                   prior.sigma_log_ds]
+    # d_s never exceeds the smallest observed gap: a QP human holds d_H >= d_s as a hard
+    # bound, and a guess above it makes the gap rows infeasible (a soft solve, a huge miss)
+    ds_hi = min(DS_RANGE_M[1], float(np.min(samples.states[:, 0])))
     lo = np.r_[np.full(3, -LOG_WEIGHT_BOUND), np.log(TAU_RANGE_S[0]), np.log(DS_RANGE_M[0])]
-    hi = np.r_[np.full(3, LOG_WEIGHT_BOUND), np.log(TAU_RANGE_S[1]), np.log(DS_RANGE_M[1])]
+    hi = np.r_[np.full(3, LOG_WEIGHT_BOUND), np.log(TAU_RANGE_S[1]),
+               np.log(max(ds_hi, DS_RANGE_M[0] * 1.01))]
+    free = np.arange(5) if fixed_ds_m is None else np.arange(4)
+    if fixed_ds_m is not None:
+        theta_prior[4] = np.log(fixed_ds_m)
 
-    def unpack(theta: np.ndarray) -> Guess:
+    def unpack(x: np.ndarray) -> Guess:
+        theta = theta_prior.copy()
+        theta[free] = x
         w = np.exp(centre + basis @ theta[:3])
         return Guess(HumanWeights.from_array(w), float(np.exp(theta[3])),
                      float(np.exp(theta[4])))
@@ -137,24 +147,24 @@ def fit_one_step(samples: StepSamples, prior: OneStepPrior, speed_limit_mps: flo
         # the weights' scale is dropped (the basis keeps the prior's geometric mean)
         theta = np.r_[basis.T @ (np.log(g.weights.as_array()) - centre), np.log(g.tau_h_s),
                       np.log(g.ds_m)]
-        return np.clip(theta, lo + 1e-9, hi - 1e-9)
+        return np.clip(theta, lo + 1e-9, hi - 1e-9)[free]
 
     calls = 0
 
-    def residuals(theta: np.ndarray) -> np.ndarray:
+    def residuals(x: np.ndarray) -> np.ndarray:
         nonlocal calls
         calls += 1
-        g = unpack(theta)
+        g = unpack(x)
         params = HumanParams(weights=g.weights, tau_h_s=g.tau_h_s, standstill_gap_m=g.ds_m,
                              speed_limit_mps=speed_limit_mps)
         u = predicted_inputs(params, samples, model)
         u = np.where(np.isfinite(u), u, FAILED_INPUT_MPS2)
-        return np.r_[(u - samples.inputs) / noise_mps2, (theta - theta_prior) / sigma]
+        return np.r_[(u - samples.inputs) / noise_mps2, (x - theta_prior[free]) / sigma[free]]
 
     best = None
     for start in (starts or (c,)):
         # max_nfev counts the steps' evaluations, not the 5 per finite-difference Jacobian
-        r = least_squares(residuals, pack(start), bounds=(lo, hi), method="trf",
+        r = least_squares(residuals, pack(start), bounds=(lo[free], hi[free]), method="trf",
                           diff_step=1e-3, max_nfev=max(int(max_iterations), 1))
         if best is None or r.cost < best.cost:
             best = r

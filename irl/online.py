@@ -74,7 +74,7 @@ STANDSTILL_SAMPLES = 600         # ... the last this many of them
 SEED_SIGMA = 0.1                 # log-space spread of a tau_H / d_s prior centred on a seed
 RESTART_RMS_MPS2 = 0.1           # one-step: also start from the prior when the belief misses more
 CHANGE_S = 20.0                  # one-step: a belief that fitted well but misses the last this
-CHANGE_RMS_MPS2 = 0.2            # ... many seconds by more: HV0 changed; forget what came before
+CHANGE_RMS_MPS2 = 0.5            # ... many seconds by more: HV0 changed; forget what came before
 CHANGE_ARMED_FITS = 5            # ... checked only after this many good fits in a row
 CHANGE_STEP_MPS2 = 0.05          # ... from the first step since the last update it misses so
 Method = Literal["one-step", "laplace"]
@@ -169,24 +169,30 @@ class OnlineIRL:
         samples = self._step_samples()
         if samples is None:
             return None
-        # tau_H and d_s seeds: the equilibrium regression, else d_s from the standstill gaps
+        # d_s: the smallest gap HV0 held while standing, when it stood (then fixed); else
+        # tau_H and d_s seeded by the equilibrium regression, when it has spread
         centre = Guess(self.prior.weights, self.prior.tau_h_s, self.prior.ds_m)
         b = self.belief
         start = Guess(b.weights, b.tau_h_s, b.ds_m)
         sigma_tau = sigma_ds = 0.5
-        seeds = {}
+        seeds: dict[str, float] = {}
+        fixed_ds = None
         regression = self._regression()
-        if regression is not None:
+        if len(self._standstill) >= 10:
+            # the gap bound binds at some step (it does when HV0 stands, and the smallest gap
+            # may come while moving): d_s is then the smallest observed gap, to the mm (one mm
+            # moves u_H[0] by about 3 m/s^2 when the bound binds at k = 1)
+            gaps = [x[0] for x in self._states[self._first_valid():]]
+            fixed_ds = float(np.clip(min(min(self._standstill), *gaps), 0.5, 15.0))
+            seeds = {"ds_m": fixed_ds}
+        elif regression is not None:
             seeds = {"tau_h_s": regression[0], "ds_m": regression[1]}
             sigma_tau = sigma_ds = SEED_SIGMA
-        elif len(self._standstill) >= 10:
-            seeds = {"ds_m": float(np.clip(min(self._standstill), 0.5, 15.0))}
-            sigma_ds = SEED_SIGMA
         centre, start = replace(centre, **seeds), replace(start, **seeds)
         prior = OneStepPrior(centre, sigma_log_weights=self.prior_sigma,
                              sigma_log_tau=sigma_tau, sigma_log_ds=sigma_ds)
         kw = {"model": self.model, "noise_mps2": self.noise_mps2,
-              "max_iterations": self.max_iterations}
+              "max_iterations": self.max_iterations, "fixed_ds_m": fixed_ds}
         fit = fit_one_step(samples, prior, self.speed_limit_mps, starts=(start,), **kw)
         if fit.rms_mps2 > RESTART_RMS_MPS2:
             alt = fit_one_step(samples, prior, self.speed_limit_mps, starts=(centre,), **kw)
@@ -235,14 +241,17 @@ class OnlineIRL:
     def _rms_miss(self, b: Belief, samples: StepSamples) -> float:
         return float(np.sqrt(np.mean(self._miss(b, samples) ** 2)))
 
+    def _first_valid(self) -> int:
+        """The buffer row of the first observation the one-step estimator still uses."""
+        return max(self._valid_from - (self._observed - len(self._states)), 0)
+
     def _step_samples(self, last: int | None = None, count: int | None = None
                       ) -> StepSamples | None:
         """Up to ``count`` (default ``samples``) steps spread over the window (or its ``last``
         steps): the state, the preview HV0 saw and the input it applied (inverted from its
         next acceleration)."""
         count = self.samples if count is None else count
-        first = self._observed - len(self._states)       # observation index of buffer row 0
-        lo = max(self._valid_from - first, 0)
+        lo = self._first_valid()
         if last is not None:
             lo = max(lo, len(self._states) - 1 - last)
         have = [k for k in range(lo, len(self._states) - 1) if self._previews[k] is not None]
