@@ -13,13 +13,15 @@ the new estimate (``AdaptiveAVFollower``, a ``controllers.loop.Follower``). Two 
   belief, warm-started from the current belief (the trust-region steps never raise the
   window's cost of that start). When the current belief still misses the window by more than
   ``RESTART_RMS_MPS2``, the fit also starts from the prior's centre, and the lower cost wins.
-  tau_H and d_s are seeded (prior centre and start, log-space spread ``SEED_SIGMA``): by the
-  equilibrium regression below once HV0 has cruised near the speed limit at enough speeds,
-  else d_s by the smallest gap HV0 held while standing (speed below ``STANDSTILL_MPS``), where
-  the f_rd term and the gap bound both hold a QP human at d_s. The joint 5-parameter fit from
-  far tau_H / d_s guesses stalls in local minima (a d_s above the gaps makes the gap rows
-  soft and the residual landscape flat; measured in the issue-11 note); with seeded tau_H and
-  d_s the three weight directions are recovered (cosine 1.000 within 60 s on the commute).
+  d_s never exceeds the smallest gap observed (the gap bound is hard for a QP human). Once
+  HV0 has stood (speed below ``STANDSTILL_MPS``), where the f_rd term and the gap bound both
+  hold a QP human at d_s, d_s is fixed at the smallest gap observed and only the weights'
+  direction and tau_H are fitted: a mm of d_s moves u_H[0] by about 3 m/s^2 when the bound
+  binds at k = 1, far too steep for the finite-difference steps. Without a standstill, tau_H
+  and d_s are seeded (prior centre and start, log-space spread ``SEED_SIGMA``) by the
+  equilibrium regression below once HV0 has cruised near the speed limit at enough speeds.
+  The joint fit from far tau_H / d_s guesses stalls in local minima (a d_s above the gaps
+  makes the gap rows soft and the residual landscape flat; measured in the issue-11 note).
 * ``"laplace"``: the fit-irl likelihood (``likelihood.log_likelihood_and_grad``, the same code,
   no copy) on windows cut from the observed trajectory, MAP with the prior, the belief moved a
   share ``smoothing`` of the way to each window's estimate; d_s and tau_H by least squares of
