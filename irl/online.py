@@ -11,8 +11,10 @@ the new estimate (``AdaptiveAVFollower``, a ``controllers.loop.Follower``). Two 
   input compared with the input HV0 applied (from its next acceleration through the lag); MAP
   under Gaussian execution noise (``noise_mps2``) with a log-normal prior centred on the prior
   belief, warm-started from the current belief (the trust-region steps never raise the
-  window's cost of that start). When the current belief still misses the window by more than
-  ``RESTART_RMS_MPS2``, the fit also starts from the prior's centre, and the lower cost wins.
+  window's cost of that start); a belief that already predicts the window to
+  ``KEEP_RMS_MPS2`` is kept without a fit. When the current belief still misses the window
+  by more than ``RESTART_RMS_MPS2``, the fit also starts from the prior's centre, and the
+  lower cost wins.
   d_s never exceeds the smallest gap observed (the gap bound is hard for a QP human). Once
   HV0 has stood (speed below ``STANDSTILL_MPS``), where the f_rd term and the gap bound both
   hold a QP human at d_s, d_s is fixed at the smallest gap observed and only the weights'
@@ -74,6 +76,7 @@ FAST_SHARE = 0.75                # ... at speeds of at least this share of the s
 STANDSTILL_MPS = 0.3             # one-step: HV0's gaps below this speed seed d_s
 STANDSTILL_SAMPLES = 600         # ... the last this many of them
 SEED_SIGMA = 0.1                 # log-space spread of a tau_H / d_s prior centred on a seed
+KEEP_RMS_MPS2 = 0.01             # one-step: a belief that misses the window by less is kept
 RESTART_RMS_MPS2 = 0.1           # one-step: also start from the prior when the belief misses more
 CHANGE_S = 20.0                  # one-step: a belief that fitted well but misses the last this
 CHANGE_RMS_MPS2 = 0.5            # ... many seconds by more: HV0 changed; forget what came before
@@ -195,6 +198,14 @@ class OnlineIRL:
                              sigma_log_tau=sigma_tau, sigma_log_ds=sigma_ds)
         kw = {"model": self.model, "noise_mps2": self.noise_mps2,
               "max_iterations": self.max_iterations, "fixed_ds_m": fixed_ds}
+        if start.ds_m == b.ds_m:
+            # a belief that already predicts the window is kept as it is (one evaluation
+            # instead of a fit: once converged, most refits end here)
+            miss = self._rms_miss(b, samples)
+            if miss < KEEP_RMS_MPS2:
+                self.belief = replace(b, t_s=t_s, n_windows=samples.size, rms_mps2=miss,
+                                      fit_time_s=time.perf_counter() - t0)
+                return self.belief
         fit = fit_one_step(samples, prior, self.speed_limit_mps, starts=(start,), **kw)
         if fit.rms_mps2 > RESTART_RMS_MPS2:
             alt = fit_one_step(samples, prior, self.speed_limit_mps, starts=(centre,), **kw)
