@@ -7,10 +7,14 @@ Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--b
 1. one table over the commute and a stop-and-go profile (PV 0-15 m/s with 8 s standstills) at
    phi = pi/4 for solver = daqp / osqp / cvxpy: per-step wall time (median, p99, max), per-step
    CPU time (process time, less sensitive to other load on the machine), piece QPs per step,
-   fallbacks, rejected walks, max br_error and the share of steps with br_error <= 1e-5;
-2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, certificate, rest),
-   and the certificate's DAQP warm start (the predicting piece's working set) against a cold
-   start on the same calls: the speed-up of this issue that is measurable in isolation;
+   fallbacks, rejected walks, max br_error, the share of steps with br_error <= 1e-5, and the
+   share of certified best responses that the KKT check of a prediction gave (the rest were
+   re-solves of the human's QP);
+2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, KKT check of a
+   prediction, re-solve of the human's QP, the egoistic screen's unpolished DAQP solve,
+   rest), the KKT check against the re-solve it replaces on the same plans (time and
+   agreement), and the re-solve's DAQP warm start (the predicting piece's working set)
+   against a cold start on the same calls;
 3. optimality on ``--baseline`` states of the pi/4 commute trace: the bilevel cost (eq. 7,
    exact best response) of our in-loop plan against nested SLSQP (Sadigh et al. 2016: SLSQP on
    u_AV, the human re-solved in every evaluation) started from the egoistic plan and from our
@@ -21,9 +25,12 @@ Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--b
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import sys
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -99,9 +106,28 @@ def run(pv: np.ndarray, phi: float, solver: str = "daqp", timer: Timer | None = 
         ctrl.pieces.region = timer.wrap("region", ctrl.pieces.region)  # type: ignore[method-assign]
         ctrl._qp.solve = timer.wrap("piece QP", ctrl._qp.solve)  # type: ignore[method-assign]
         ctrl._qp.solve_soft = timer.wrap("piece QP", ctrl._qp.solve_soft)  # type: ignore[method-assign]
-        ctrl.human.plan = timer.wrap("certificate", ctrl.human.plan)  # type: ignore[method-assign]
+        ctrl.human.plan = timer.wrap("re-solve", ctrl.human.plan)  # type: ignore[method-assign]
+        ctrl.human.check_kkt = timer.wrap("KKT check", ctrl.human.check_kkt)  # type: ignore[method-assign]
+        ctrl.human.screen = timer.wrap("screen", ctrl.human.screen)  # type: ignore[method-assign]
     tr = simulate(pv, ctrl, human, IDMParams(desired_speed_mps=vmax), keep_plans=keep_plans)
     return tr, ctrl, np.array(cpu)
+
+
+@contextlib.contextmanager
+def quiet_c_stdout() -> Iterator[None]:
+    """Send file descriptor 1 to /dev/null (OSQP's C library prints "Polishing not needed"
+    even with verbose off); Python's own prints after the block are unaffected."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(devnull)
+        os.close(saved)
 
 
 def fallback_counts(tr: Trace) -> str:
@@ -117,18 +143,22 @@ def backend_table(profiles: dict[str, np.ndarray], solvers: tuple[str, ...] = ("
               "plan; QPs = piece QPs per step)")
         print(f"{'solver':6} {'scenario':19} {'steps':>5} {'median':>7} {'p99':>7} {'max':>7} "
               f"{'cpu med':>7} {'cpu p99':>7} {'QPs/st':>6} {'QPs p99':>7} {'rej':>3} "
-              f"{'max br_err':>10} {'br<=1e-5':>8}  fallbacks")
+              f"{'max br_err':>10} {'br<=1e-5':>8} {'KKT cert':>8}  fallbacks")
     for solver in solvers:
         for name, pv in profiles.items():
-            tr, ctrl, cpu = run(pv, PHI, solver)
+            with quiet_c_stdout():
+                tr, ctrl, cpu = run(pv, PHI, solver)
             ms, br = tr.av_step_s * 1e3, tr.br_error
             fin = np.isfinite(br)
+            certs = ctrl.certificates
+            kkt_share = certs["kkt"] / max(certs["kkt"] + certs["re-solve"], 1)
             print(f"{solver:6} {name:19} {tr.n_steps:5d} {np.median(ms):7.2f} "
                   f"{np.percentile(ms, 99):7.2f} {ms.max():7.1f} {np.median(cpu) * 1e3:7.2f} "
                   f"{np.percentile(cpu, 99) * 1e3:7.2f} {tr.iterations.mean():6.2f} "
                   f"{np.percentile(tr.iterations, 99):7.0f} {ctrl.rejected_walks:3d} "
                   f"{np.nanmax(br) if fin.any() else float('nan'):10.2g} "
-                  f"{np.mean(fin & (br <= 1e-5)):8.4f}  {fallback_counts(tr)}", flush=True)
+                  f"{np.mean(fin & (br <= 1e-5)):8.4f} {kkt_share:8.3f}  {fallback_counts(tr)}",
+                  flush=True)
 
 
 def breakdown(profiles: dict[str, np.ndarray]) -> None:
@@ -143,29 +173,42 @@ def breakdown(profiles: dict[str, np.ndarray]) -> None:
         rest = total - sum(timer.cpu.values())
         print(f"{name}: total {total / tr.n_steps * 1e3:.3f} ms/step: {parts}, rest "
               f"{rest / tr.n_steps * 1e3:.3f} ms/step")
-    # the certificate's warm start against a cold DAQP on the same calls
-    pv = profiles["stop-go"]
+    for name, pv in profiles.items():
+        certificate_check(name, pv)
+
+
+def certificate_check(name: str, pv: np.ndarray, steps: int = 400) -> None:
+    """On the first ``steps`` plans of a run: the KKT check of each plan's certified
+    prediction against the re-solve it replaces (CPU time, agreement of u_H), and the
+    re-solve's DAQP warm start (the piece's pattern) against a cold start."""
     tr, ctrl, _ = run(pv, PHI, "daqp", keep_plans=True)
     human = ctrl.human
-    warm_t: list[float] = []
-    cold_t: list[float] = []
+    times: dict[str, list[float]] = {"kkt": [], "warm": [], "cold": []}
     warm_it: list[int] = []
     cold_it: list[int] = []
-    for k, plan in enumerate(tr.plans[:400]):
+    diff: list[float] = []
+    for k, plan in enumerate(tr.plans[:steps]):
         cert = plan.certificate
-        if cert is None or plan.fallback:
+        if cert is None or plan.fallback or cert.duals is None:
             continue
         h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
-        guess = ctrl.pieces.pattern_of(cert.duals).side if cert.duals is not None else None
-        for active, times, its in ((guess, warm_t, warm_it), (None, cold_t, cold_it)):
+        lead = plan.av_states[:, 1]
+        t0 = time.process_time()
+        human.check_kkt(h_x0, lead, plan.u_human, cert.duals)
+        times["kkt"].append(time.process_time() - t0)
+        guess = ctrl.pieces.pattern_of(cert.duals).side
+        for active, key, its in ((guess, "warm", warm_it), (None, "cold", cold_it)):
             t0 = time.process_time()
-            out = human.plan(h_x0, plan.av_states[:, 1], active)
-            times.append(time.process_time() - t0)
+            out = human.plan(h_x0, lead, active)
+            times[key].append(time.process_time() - t0)
             its.append(out.iterations)
-    print(f"certificate (human QP, DAQP + exact polish) on {len(warm_t)} stop-and-go steps: "
-          f"warm start from the piece's pattern median {np.median(warm_t) * 1e6:.0f} us, "
-          f"{np.median(warm_it):.0f} DAQP iterations; cold {np.median(cold_t) * 1e6:.0f} us, "
-          f"{np.median(cold_it):.0f} iterations")
+        diff.append(float(np.max(np.abs(out.u - cert.u))))
+    med = {k: np.median(v) * 1e6 for k, v in times.items()}
+    print(f"{name}: on {len(diff)} plans, the KKT check of the prediction {med['kkt']:.0f} us "
+          f"against a re-solve (DAQP + exact polish) from the piece's pattern {med['warm']:.0f} "
+          f"us ({np.median(warm_it):.0f} DAQP iterations) or cold {med['cold']:.0f} us "
+          f"({np.median(cold_it):.0f}); certificate vs cold re-solve: max |du_H| "
+          f"{max(diff):.1e} m/s^2")
 
 
 def exact_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,

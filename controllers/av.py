@@ -32,10 +32,14 @@ class AVPlan:
 
     ``u_human``/``human_states`` are the predicted human best response (NaN for a controller
     that does not model the human). ``br_error`` is the inf-norm difference between the
-    predicted human inputs and an independent re-solve of the human's QP (NaN if not certified).
-    ``fallback`` is "" when the primary method succeeded, else the rung of the ladder used.
-    ``certificate`` is the independent re-solve (a HumanPlan) when there is one.
-    ``rejected_walks``: piece walks of this step whose prediction its certificate rejected.
+    predicted human inputs and the certified best response (NaN if not certified): either the
+    prediction verified by the KKT conditions of the human's full QP and corrected by one
+    refinement step on its residuals (then br_error estimates the prediction's numerical
+    error), or an independent re-solve of the human's QP where that check fails
+    (stackelberg.py, ``bilevel.Certifier``). ``fallback`` is "" when the primary method
+    succeeded, else the rung of the ladder used. ``certificate`` is that certified best
+    response (a HumanPlan) when there is one. ``rejected_walks``: piece walks of this step
+    whose prediction its certificate rejected.
     """
 
     u_av: np.ndarray

@@ -1,14 +1,21 @@
 """Records of the bilevel controller (stackelberg.py): its objective, the warm start one step
-hands the next, and the walk's intermediate results."""
+hands the next, the walk's intermediate results, and the certification of the human's best
+responses (``Certifier``)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from .human import HumanPlan
-from .pieces import Pattern, PieceMaps
+from . import qp
+from .av import AVQP, AVInstant
+from .human import HumanPlan, HumanPlanner
+from .model import LongitudinalModel
+from .piece_qp import PieceCost
+from .pieces import BestResponsePieces, HumanInstant, Pattern, PieceMaps, Region
 
 
 def bilevel_objective(svo: float, tracking_cost: float, v_human: np.ndarray,
@@ -17,6 +24,40 @@ def bilevel_objective(svo: float, tracking_cost: float, v_human: np.ndarray,
     the human's speeds v_H[1..N], given C_e (``AVQP.tracking_cost``)."""
     c_c = float(np.sum((speed_limit_mps - v_human) ** 2))
     return float(np.cos(svo) * tracking_cost + np.sin(svo) * c_c)
+
+
+class BilevelCost:
+    """The AV's cost (eq. 7) at angle phi, as a number and, on a piece where the human's
+    speeds are affine in u (v_H = vh0 + Vh u), as a QP in u. ``factor``: also build the
+    factor W with W'W = H/2 of each piece QP (the cvxpy backend's sum-of-squares form)."""
+
+    def __init__(self, svo: float, avqp: AVQP, speed_limit_mps: float, factor: bool) -> None:
+        self.svo, self.avqp, self.speed_limit_mps, self.factor = (svo, avqp, speed_limit_mps,
+                                                                  factor)
+        n = avqp.model.horizon
+        # W'W = H/2 factors: H = L L', egoistic W = [L'/sqrt(2); 0]
+        lt = np.linalg.cholesky(avqp.H).T
+        self.w_egoistic = np.vstack([lt / np.sqrt(2.0), np.zeros((n, n))])
+        self._w_c = np.sqrt(np.cos(svo) / 2.0) * lt
+        self._no_factor = np.zeros((0, n))
+
+    def total(self, ce: np.ndarray, u: np.ndarray, v_human: np.ndarray) -> float:
+        """cos(phi) C_e + sin(phi) C_c for inputs u (CTH residual at u = 0: ce) and the
+        human's speeds v_H[1..N]."""
+        return bilevel_objective(self.svo, self.avqp.tracking_cost_from(ce, u), v_human,
+                                 self.speed_limit_mps)
+
+    def piece(self, vh0: np.ndarray, vh: np.ndarray, ce: np.ndarray) -> PieceCost:
+        """cos(phi) C_e + sin(phi) C_c in u on a piece with v_H = vh0 + Vh u (eq. 7)."""
+        c, s = np.cos(self.svo), np.sin(self.svo)
+        h = c * self.avqp.H
+        q = c * 2.0 * self.avqp.Re.T @ ce
+        if s > 0:
+            resid0 = self.speed_limit_mps - vh0
+            h = h + 2.0 * s * vh.T @ vh
+            q = q - 2.0 * s * vh.T @ resid0
+        w = np.vstack([self._w_c, np.sqrt(s) * vh]) if self.factor else self._no_factor
+        return PieceCost(h=h, q=q, w=w)
 
 
 # The previous-shifted rung serves at most this many steps in a row (0.5 s); then the egoistic
@@ -33,12 +74,15 @@ class WarmStart:
     solved step ended in the walk (its optimum on a kink of the best response), so the next
     step walks instead of running the fixed point; a fallback step keeps it. ``previous_u``:
     the last applied plan (the previous-shifted rung); ``shifted_steps``: how many steps in a
-    row it has already been shifted (the rung is used for at most ``MAX_SHIFTED_STEPS``)."""
+    row it has already been shifted (the rung is used for at most ``MAX_SHIFTED_STEPS``).
+    ``egoistic``: the pattern of the egoistic plan's best response, shifted (DAQP's starting
+    working set for the next step's egoistic best response)."""
 
     pattern: Pattern | None = None
     on_kink: bool = False
     previous_u: np.ndarray | None = None
     shifted_steps: int = 0
+    egoistic: Pattern | None = None
 
 
 @dataclass(frozen=True)
@@ -85,3 +129,153 @@ class Iterate:
     av_states: np.ndarray
     certificate: HumanPlan
     softened: bool
+
+
+ADJACENT_TRIES = 1   # single-row crossings tried when crossing all binding rows does not descend
+BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
+DESCENT_TOL = 1e-6   # relative: a next piece must lower the cost by more to be taken
+
+
+def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
+                solve: Callable[[PieceMaps, Region],
+                                tuple[PieceCost, qp.QPResult, bool]],
+                cost: Callable[[np.ndarray, PieceMaps], float], region_rows: slice,
+                max_iterations: int, seen: list[tuple[PieceMaps, Region]]
+                ) -> PieceSolution | None:
+    """Walk pieces from ``pattern`` to a local optimum of the bilevel cost, at most
+    ``max_iterations`` piece QPs; None if no piece QP has a solution.
+
+    Each piece QP (``solve``: its cost, result and whether the AV bounds were softened) is
+    the bilevel problem restricted to the piece's region (AV bounds and region rows, whose
+    multipliers are ``region_rows`` of the result's duals). Its optimum on a region boundary
+    (binding rows) is also a point of the adjacent pieces, so their optima can only be
+    lower: the walk crosses all binding rows at once, and if that piece does not descend,
+    each of the (up to ADJACENT_TRIES) single binding rows in turn. It stops at an optimum
+    interior to its piece or where no tried adjacent piece descends: a local optimum of the
+    bilevel cost (``cost``: the bilevel cost of u on a piece). Every piece visited is
+    appended to ``seen`` with its region."""
+    best: PieceSolution | None = None
+    queue: list[Pattern] = [pattern.normalized()]
+    visited = {queue[0].key()}
+    it = 0
+    while queue and it < max_iterations:
+        pattern = queue.pop(0)
+        maps = pieces.piece(pattern, hum)
+        it += 1
+        if maps is None:
+            continue
+        region = pieces.region(maps, hum)
+        seen.append((maps, region))
+        cost_qp, res, soft = solve(maps, region)
+        if not res.ok:
+            continue
+        c = cost(res.x, maps)
+        if best is not None and c >= best.cost - DESCENT_TOL * (1.0 + abs(best.cost)):
+            continue        # no descent across this boundary: try the next neighbour
+        best = PieceSolution(u=res.x.copy(), pattern=maps.pattern, maps=maps, cost=c,
+                             iterations=it, softened=soft)
+        lam = res.y[region_rows]                   # the region rows' multipliers
+        binding = np.abs(lam) > BIND_TOL * (1.0 + float(np.abs(cost_qp.q).max()))
+        queue = []
+        if not binding.any():
+            break           # interior to its piece: the piece optimum is a local optimum
+        nexts = [region.crossed(maps.pattern, lam, binding)]
+        idx = np.flatnonzero(binding)
+        if idx.size > 1:
+            for i in idx[np.argsort(-np.abs(lam[idx]))][:ADJACENT_TRIES]:
+                one = np.zeros_like(binding)
+                one[i] = True
+                nexts.append(region.crossed(maps.pattern, lam, one))
+        for p in nexts:
+            if p.key() not in visited:
+                visited.add(p.key())
+                queue.append(p)
+    if best is None:
+        return None
+    return replace(best, iterations=it, next_piece=queue[0] if queue else None)
+
+
+KKT_TOL = 1e-9       # relative KKT residual up to which a piece's prediction is certified
+REGION_TOL = 1e-9    # slack of a region test (unit-norm rows)
+
+
+class Certifier:
+    """The human's best response (eq. 19) to an AV plan, certified, in one of two ways:
+
+    * ``kkt``: a piece's prediction verified by the KKT conditions of the full human QP at
+      the predicted primal-dual pair (``HumanPlanner.check_kkt``: the real P, A, q, l, u;
+      stationarity, primal feasibility of every row, dual sign, complementarity). Within
+      KKT_TOL (relative to 1 + max |q|, the tolerance the exact polish accepts its own answers
+      with) the pair is the optimum of the QP, whose u_H is unique. This verifies, it does not
+      re-solve. The certificate is the prediction corrected by one refinement step on the full
+      QP's residuals, so br_error, their inf-norm difference, estimates the prediction's
+      numerical error.
+    * ``resolve``: the human's QP re-solved independently by the selected backend (DAQP,
+      OSQP or cvxpy, each polished exactly on its active set).
+
+    ``counts``: how many of each (a diagnostic; the bench reports the shares)."""
+
+    def __init__(self, human: HumanPlanner, pieces: BestResponsePieces,
+                 model: LongitudinalModel) -> None:
+        self.human, self.pieces, self.model = human, pieces, model
+        self.counts = {"kkt": 0, "re-solve": 0}
+
+    def reset(self) -> None:
+        """Zero the counts (in place: the controller's ``certificates`` is this dict)."""
+        self.counts.update({"kkt": 0, "re-solve": 0})
+
+    def resolve(self, u: np.ndarray, av: AVInstant, hum: HumanInstant,
+                guess: Pattern | None) -> tuple[np.ndarray, HumanPlan]:
+        """The AV's states for inputs u and the human's QP re-solved for them (with DAQP,
+        ``guess`` is only its starting working set: it changes the path, not the optimum)."""
+        self.counts["re-solve"] += 1
+        av_states = self.model.predict(av.x0, u, av.pv)
+        return av_states, self.human.plan(hum.x0, av_states[:, 1],
+                                          None if guess is None else guess.side)
+
+    def piece(self, maps: PieceMaps, u: np.ndarray, hum: HumanInstant, av: AVInstant
+              ) -> tuple[np.ndarray, HumanPlan, np.ndarray]:
+        """The AV's states for u, the certified best response and the piece's prediction
+        of it: ``kkt`` of the piece, else ``resolve`` from the piece's pattern."""
+        av_states = self.model.predict(av.x0, u, av.pv)
+        pred = maps.predict(u)
+        br = self.kkt(maps, u, hum, av_states)
+        if br is None:
+            av_states, br = self.resolve(u, av, hum, maps.pattern)
+        return av_states, br, pred
+
+    def in_pieces(self, u: np.ndarray, av: AVInstant, hum: HumanInstant,
+                  pieces: list[tuple[PieceMaps, Region]]) -> HumanPlan | None:
+        """The best response to u predicted by one of ``pieces`` whose region holds u
+        (latest first), certified by ``kkt``; None if there is none."""
+        for maps, region in reversed(pieces):
+            if region.contains(u, REGION_TOL):
+                br = self.kkt(maps, u, hum, self.model.predict(av.x0, u, av.pv))
+                if br is not None:
+                    return br
+        return None
+
+    def kkt(self, maps: PieceMaps, u: np.ndarray, hum: HumanInstant, av_states: np.ndarray
+            ) -> HumanPlan | None:
+        """The piece's prediction at u certified by the full QP's KKT conditions, or None.
+        Where active rows are nearly dependent (the last gap rows, standstills) their
+        multipliers are not unique; rows whose multiplier has the wrong sign are then dropped
+        once and the smaller piece checked."""
+        t0 = time.perf_counter()
+        lead = av_states[:, 1]
+        check = self.human.check_kkt(hum.x0, lead, maps.predict(u), self.pieces.duals(maps, u))
+        if check.residual > KKT_TOL * check.scale:
+            wrong = np.flatnonzero((((check.y > 0) & ~np.isfinite(check.hi))
+                                    | ((check.y < 0) & ~np.isfinite(check.lo)))
+                                   & (maps.pattern.side != 0))
+            alt = self.pieces.piece(maps.pattern.without(wrong), hum) if wrong.size else None
+            if alt is None:
+                return None
+            maps = alt
+            check = self.human.check_kkt(hum.x0, lead, maps.predict(u),
+                                         self.pieces.duals(maps, u))
+            if check.residual > KKT_TOL * check.scale:
+                return None
+        self.counts["kkt"] += 1
+        u_h = check.z[:self.model.horizon] + self.pieces.refinement(maps, check)
+        return self.human.plan_at(check, u_h, time.perf_counter() - t0)

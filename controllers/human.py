@@ -50,6 +50,31 @@ class HumanPlan:
 
 
 @dataclass(frozen=True)
+class KKTCheck:
+    """The KKT conditions of the full human QP (eq. 19, z = [u, s]) at a given primal-dual
+    pair: z with s = |r_rd|, duals y (4N, OSQP convention), the QP's q, lo, hi for the
+    (clamped) lead speeds, A z, the stationarity residual P z + q + A'y (2N,), and
+    ``residual``, the inf-norm of all four conditions (as ``qp.kkt_residual``; a multiplier
+    on an infinite bound counts as a sign violation, not as infinite complementarity)."""
+
+    x0: np.ndarray
+    lead: np.ndarray
+    z: np.ndarray
+    y: np.ndarray
+    q: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    az: np.ndarray
+    stationarity: np.ndarray
+    residual: float
+
+    @property
+    def scale(self) -> float:
+        """1 + max |q|: the scale of the residual tolerances (as ``qp.polish``)."""
+        return 1.0 + float(np.abs(self.q).max(initial=0.0))
+
+
+@dataclass(frozen=True)
 class HumanRows:
     """Layout of the human QP for horizon N: the 4N rows of A (and of the bounds and duals)
     and the 2N columns of z = [u, s]."""
@@ -146,10 +171,13 @@ class HumanQP:
         flat = self.model.Phi @ x0 + self.model.Lam @ lead_speed[:n]
         return flat.reshape(n, 3)
 
-    def residual_constants(self, x0: np.ndarray, lead_speed: np.ndarray) -> np.ndarray:
-        """c (4, N): the residuals at u = 0; r_j = R[j] u + c[j]."""
+    def residual_constants(self, x0: np.ndarray, lead_speed: np.ndarray,
+                           free: np.ndarray | None = None) -> np.ndarray:
+        """c (4, N): the residuals at u = 0; r_j = R[j] u + c[j] (``free``: the free
+        response, if already known)."""
         p = self.params
-        free = self.free_response(x0, lead_speed)
+        if free is None:
+            free = self.free_response(x0, lead_speed)
         off = residual_offsets(lead_speed[1:], p.speed_limit_mps, p.standstill_gap_m)
         return (free @ residual_matrix(p.tau_h_s).T + off).T
 
@@ -160,12 +188,12 @@ class HumanQP:
         rows = self.rows
         p = self.params
         w = p.weights.as_array()
-        c = self.residual_constants(x0, lead_speed)
+        free = self.free_response(x0, lead_speed)
+        c = self.residual_constants(x0, lead_speed, free)
         q = np.zeros(2 * n)
         for j in np.flatnonzero(SQUARED):
             q[rows.z_u] += 2.0 * w[j] * self.R[j].T @ c[j]
         q[rows.z_s] = w[ABS_FEATURE]
-        free = self.free_response(x0, lead_speed)
         lo = np.empty(rows.count)
         hi = np.full(rows.count, np.inf)
         lo[rows.slack_up] = c[ABS_FEATURE]
@@ -189,6 +217,10 @@ Backend = Literal["daqp", "osqp", "cvxpy"]
 # degenerate standstill steps), it is retried at SLACK_CURVATURE_RETRY.
 SLACK_CURVATURE = 1e-6
 SLACK_CURVATURE_RETRY = 1e-6
+# The screen's slack curvature (HumanPlanner.screen, no polish): ten times SLACK_CURVATURE,
+# which makes DAQP 2-4x faster on highway states (1.8 -> 0.5 ms) and moves u_H by about
+# 1e-7 m/s^2 there, nothing for a screen that compares costs to 1e-6 relative.
+SCREEN_CURVATURE = 1e-5
 SOFT_GAP_WEIGHT = 1e4
 # DAQP's primal tolerance for the human QP. Its default (1e-6 m) is too loose here: with the gap
 # row active at k = 1, u_H[0] enters d_H[1] with a coefficient of about 3.5e-4, so a 1e-6 m
@@ -222,6 +254,7 @@ class HumanPlanner:
         self._h_dense = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE)])
         self._a_dense = np.array(self.qp.A)        # writable copy for DAQP
         self._h_retry = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE_RETRY)])
+        self._h_screen = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SCREEN_CURVATURE)])
         self._solver: qp.QPSolver | None = None
         if backend == "osqp":
             # tight tolerances so the exact polish finds the active set (the certificate)
@@ -263,6 +296,72 @@ class HumanPlanner:
         res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, soft_rows=soft)
         ok = res.ok or res.status == qp.SOFT_OPTIMAL
         return res.x, ("solved-soft" if ok else res.status), res.iterations
+
+    def check_kkt(self, human_state: np.ndarray, lead_speed: np.ndarray, u: np.ndarray,
+                  duals: np.ndarray) -> KKTCheck:
+        """The KKT conditions of the full QP (real P, A, q, l, u; the |.| slack s = |r_rd|)
+        at inputs u (N,) and duals (4N,): stationarity, primal feasibility of every row, dual
+        sign and complementarity. For this convex QP with a unique u_H, a pair that meets
+        them (within rounding) is its optimum: a certificate without a re-solve."""
+        x0 = np.asarray(human_state, dtype=float).reshape(3)
+        lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)   # as plan()
+        q, lo, hi = self.qp.vectors(x0, lead)
+        rows = self.qp.rows
+        z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + lo[rows.slack_up])])
+        a, y = self.qp.A, duals
+        az = a @ z
+        stat = self.qp.P @ z + q + a.T @ y
+        primal = float(np.maximum(np.maximum(lo - az, az - hi), 0.0).max(initial=0.0))
+        sign = float(np.maximum(np.where(np.isfinite(hi), 0.0, y), 0.0).max(initial=0.0))
+        sign = max(sign, float(np.maximum(np.where(np.isfinite(lo), 0.0, -y), 0.0)
+                               .max(initial=0.0)))
+        # complementarity on the finite bounds (a multiplier on an infinite one is a sign
+        # error, counted above)
+        with np.errstate(invalid="ignore"):
+            comp = np.maximum(np.where((y > 0) & np.isfinite(hi), y * (hi - az), 0.0),
+                              np.where((y < 0) & np.isfinite(lo), -y * (az - lo), 0.0))
+        residual = max(float(np.abs(stat).max()), primal, sign, float(np.abs(comp).max()))
+        return KKTCheck(x0=x0, lead=lead, z=z, y=y, q=q, lo=lo, hi=hi, az=az,
+                        stationarity=stat, residual=residual)
+
+    def plan_at(self, check: KKTCheck, u: np.ndarray, elapsed_s: float) -> HumanPlan:
+        """The HumanPlan of inputs u whose KKT conditions ``check`` verified (status "solved",
+        its duals and residual; no solver iterations)."""
+        n = self.model.horizon
+        rows = self.qp.rows
+        z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + check.lo[rows.slack_up])])
+        cost = float(0.5 * z @ self.qp.P @ z + check.q @ z
+                     + self.qp.constant_cost(check.x0, check.lead))
+        return HumanPlan(u=u.copy(), states=self.model.predict(check.x0, u, check.lead[:n]),
+                         status="solved", solve_time_s=elapsed_s, iterations=0, cost=cost,
+                         kkt_residual=check.residual, duals=check.y)
+
+    def screen(self, human_state: np.ndarray, lead_speed: np.ndarray,
+               active_guess: np.ndarray | None = None) -> HumanPlan:
+        """A best response good enough to screen with, not to certify: with DAQP, its answer
+        on the problem with slack curvature SCREEN_CURVATURE, without the exact polish (u_H
+        within about 1e-7 m/s^2 of the optimum), duals included, ``kkt_residual`` NaN; where
+        DAQP fails, and with the other backends, ``plan``."""
+        if self.backend != "daqp":
+            return self.plan(human_state, lead_speed, active_guess)
+        t0 = time.perf_counter()
+        x0 = np.asarray(human_state, dtype=float).reshape(3)
+        n = self.model.horizon
+        lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)
+        q, lo, hi = self.qp.vectors(x0, lead)
+        res = qp.solve_dense(self._h_screen, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
+                             active=active_guess)
+        if not res.ok and active_guess is not None:
+            res = qp.solve_dense(self._h_screen, q, self._a_dense, lo, hi,
+                                 primal_tol=PRIMAL_TOL)
+        if not res.ok:
+            return self.plan(human_state, lead_speed)
+        z = res.x
+        u = z[self.qp.rows.z_u]
+        cost = float(0.5 * z @ self.qp.P @ z + q @ z + self.qp.constant_cost(x0, lead))
+        return HumanPlan(u=u.copy(), states=self.model.predict(x0, u, lead[:n]),
+                         status="solved", solve_time_s=time.perf_counter() - t0,
+                         iterations=res.iterations, cost=cost, duals=res.y)
 
     def plan(self, human_state: np.ndarray, lead_speed: np.ndarray,
              active_guess: np.ndarray | None = None) -> HumanPlan:

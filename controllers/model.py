@@ -16,7 +16,7 @@ from .params import VehicleParams
 
 def shift_inputs(u: np.ndarray) -> np.ndarray:
     """A plan over the horizon moved one step on: u[1:], then its last value held."""
-    return np.r_[u[1:], u[-1:]]
+    return np.concatenate([u[1:], u[-1:]])
 
 
 def continuous_matrices(rho_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -16,21 +16,24 @@ Row layout of the human QP: ``HumanRows`` (human.py). Multiplier signs follow OS
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 
 from .features import ABS_FEATURE
-from .human import HumanQP, HumanRows
+from .human import HumanQP, HumanRows, KKTCheck
 from .model import LongitudinalModel, shift_inputs
 
 # Per-row values of a pattern: the row is inactive, or active at its lower / upper bound.
 INACTIVE = 0
 AT_LOWER = -1
 AT_UPPER = 1
-LICQ_TOL = 1e-9       # relative pivot below which an active human row is dependent
 DUAL_TOL = 1e-9       # a dual is nonzero above this, relative to 1 + the largest weight
+LICQ_PIVOT_TOL = 1e-12  # relative pivot of S = E Puu^-1 E' below which an active row is dependent
+_potrf, _potrs, _pstrf = scipy.linalg.lapack.get_lapack_funcs(("potrf", "potrs", "pstrf"),
+                                                              (np.zeros(1),))
 
 
 @dataclass(frozen=True, eq=False)
@@ -131,6 +134,8 @@ class PieceMaps:
     vh0: np.ndarray
     Vh: np.ndarray
     pattern: Pattern  # the pattern actually used (after the LICQ repair)
+    kkt: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
+    # (Cholesky factor of the Schur complement S, the eliminated rows' indices in E_all)
 
     def predict(self, u: np.ndarray) -> np.ndarray:
         """The human's inputs u_H (N,) for AV inputs u."""
@@ -143,38 +148,61 @@ class PieceMaps:
 
 @dataclass(frozen=True)
 class Region:
-    """A piece's region lo <= R u <= hi (unit-norm rows). Row i, when its lower end binds,
-    sets human row ``lower_row[i]`` of the pattern to ``lower_to[i]``; when its upper end binds,
-    row ``upper_row[i]`` to ``upper_to[i]`` (the adjacent piece across that boundary)."""
+    """A piece's region lo <= R u <= hi (unit-norm rows; 3N rows in a fixed layout, see
+    ``BestResponsePieces.region``, or none). ``pattern``: the piece's pattern, from which
+    ``crossed`` reads the adjacent piece across either end of a row."""
 
     R: np.ndarray
     lo: np.ndarray
     hi: np.ndarray
-    lower_row: np.ndarray
-    lower_to: np.ndarray
-    upper_row: np.ndarray
-    upper_to: np.ndarray
+    pattern: Pattern | None = None
 
     @classmethod
     def empty(cls, horizon: int) -> Region:
         """No rows (the AV's bounds only)."""
-        none = np.zeros(0, dtype=int)
-        return cls(R=np.zeros((0, horizon)), lo=np.zeros(0), hi=np.zeros(0), lower_row=none,
-                   lower_to=none, upper_row=none, upper_to=none)
+        return cls(R=np.zeros((0, horizon)), lo=np.zeros(0), hi=np.zeros(0))
 
     @property
     def size(self) -> int:
         return int(self.R.shape[0])
 
+    def contains(self, u: np.ndarray, tol: float) -> bool:
+        """Whether AV inputs u lie in the region (within ``tol`` on each unit-norm row)."""
+        ru = self.R @ u
+        return bool(np.all(ru >= self.lo - tol) and np.all(ru <= self.hi + tol))
+
     def crossed(self, pattern: Pattern, duals: np.ndarray, binding: np.ndarray) -> Pattern:
-        """The pattern across the binding rows (duals > 0: upper end), normalized."""
+        """The pattern across the binding rows (duals > 0: upper end), normalized.
+
+        Row k of block 0 (the |.| row): a biactive k leaves row k at its lower end (mu =
+        -w_rd) and row N+k at its upper end; s = r (r >= 0) binds below, row N+k joins;
+        s = -r (r <= 0) binds above, row k joins. Block 1 (gap): inactive, it joins; active,
+        it leaves. Block 2 (speed): inactive, the bound at that end joins; active, it leaves.
+        """
+        rows = pattern.rows
+        n = rows.horizon
         side = pattern.side.copy()
-        for i in np.flatnonzero(binding):
-            if duals[i] > 0:
-                side[self.upper_row[i]] = self.upper_to[i]
+        bi = pattern.biactive
+        for i in np.flatnonzero(binding):       # a few rows: a loop is cheaper than masks
+            block, k = divmod(int(i), n)
+            upper = bool(duals[i] > 0)
+            if block == 0:
+                if bi[k]:
+                    side[(rows.slack_dn if upper else rows.slack_up).start + k] = INACTIVE
+                elif upper:
+                    side[rows.slack_up.start + k] = AT_LOWER
+                else:
+                    side[rows.slack_dn.start + k] = AT_LOWER
+            elif block == 1:
+                j = rows.gap.start + k
+                side[j] = INACTIVE if side[j] != INACTIVE else AT_LOWER
             else:
-                side[self.lower_row[i]] = self.lower_to[i]
-        return Pattern(side, pattern.rows).normalized()
+                j = rows.speed.start + k
+                if side[j] != INACTIVE:
+                    side[j] = INACTIVE
+                else:
+                    side[j] = AT_UPPER if upper else AT_LOWER
+        return Pattern(side, rows).normalized()
 
 
 class BestResponsePieces:
@@ -213,6 +241,29 @@ class BestResponsePieces:
         self._jvlo_u = jlo[rows.speed] @ lu
         self._jvhi_u = jhi[rows.speed] @ lu
         self._lam_lu = self._lam_v_h @ lu[:n]
+        # Schur-complement data of the piece KKT systems: all 3N candidate rows E_all =
+        # [R3; Gd; Gv], Puu^-1 E_all', E_all Puu^-1 E_all', and Puu^-1 of the u columns of q
+        self._puu_cho = scipy.linalg.cho_factor(self._puu)
+        self._e_all = np.vstack([self._r3, self._gd_h, self._gvh])
+        self._pinv_e = scipy.linalg.cho_solve(self._puu_cho, self._e_all.T)
+        self._k_all = self._e_all @ self._pinv_e
+        self._x_free_u = -scipy.linalg.cho_solve(self._puu_cho, self._jq_u)
+        # the region's inactive rows in u: E_all X + J_all, and at u = 0 E_all x0 + c_sign *
+        # at.lo[c_rows] (r_rd = R3 x + c3, d_H - d_s = Gd x - lo_gap, v_H = Gv x - lo_v + 0)
+        self._j_all = np.vstack([self._jc3_u, -self._jgap_u, -self._jvlo_u])
+        if not np.array_equal(self._jvlo_u, self._jvhi_u):
+            raise ValueError("the speed rows' two bounds must move alike with the lead")
+        self._bu_all = -self._j_all          # the rows' right-hand sides in u
+        self._c_rows = np.concatenate([np.arange(rows.slack_up.start, rows.slack_up.stop),
+                                       np.arange(rows.gap.start, rows.gap.stop),
+                                       np.arange(rows.speed.start, rows.speed.stop)])
+        self._c_sign = np.concatenate([np.ones(n), -np.ones(n), np.zeros(n)])
+
+    def _puu_solve(self, b: np.ndarray) -> np.ndarray:
+        """Puu^-1 b by its Cholesky factor (LAPACK potrs: scipy's cho_solve wrapper costs
+        more than the solve at this size)."""
+        x, _ = _potrs(self._puu_cho[0], b, lower=self._puu_cho[1])
+        return np.asarray(x)
 
     def instant(self, x0: np.ndarray, lead0: np.ndarray) -> HumanInstant:
         q, lo, hi = self.hqp.vectors(x0, lead0)
@@ -222,14 +273,19 @@ class BestResponsePieces:
         """The active pattern of a best response with these duals."""
         return Pattern.from_duals(duals, self._dual_tol, self.rows)
 
-    def piece(self, pattern: Pattern, at: HumanInstant) -> PieceMaps | None:
+    def piece(self, pattern: Pattern, at: HumanInstant, independent: bool = False
+              ) -> PieceMaps | None:
         """Eliminate the human's KKT equalities for ``pattern`` (eq. 19).
 
         With the slack s eliminated (s = r on row k, s = -r on row N+k, r = 0 when both are
         active), the piece's problem in u_H is min 1/2 x'Puu x + (q_u + w_rd sum sigma_k R3[k])'x
         s.t. E x = b, with E the biactive |.| rows, the active gap and speed rows. Its KKT
         system [Puu E'; E 0][x; mu] = [-q; b] is solved once for the constant and all N
-        columns of u (q and b are affine in u through the AV's speeds)."""
+        columns of u (q and b are affine in u through the AV's speeds), by the Schur
+        complement S = E Puu^-1 E' (Puu is fixed: Puu^-1 E_all' and E_all Puu^-1 E_all' of
+        all 3N candidate rows are precomputed, so S is a submatrix and one Cholesky).
+        ``independent``: the active rows are known to be linearly independent (the LICQ
+        repair's own second call)."""
         rows = self.rows
         n = rows.horizon
         bi = pattern.biactive
@@ -237,114 +293,140 @@ class BestResponsePieces:
         gap = pattern.gap_active
         vs = pattern.speed_side
         v_act = vs != INACTIVE
-        c3 = at.lo[rows.slack_up]
-        qlin0 = at.q[rows.z_u] + self._w_rd * (sigma @ self._r3)
-        e = np.vstack([self._r3[bi], self._gd_h[gap], self._gvh[v_act]])
-        if e.shape[0] > 1 and v_act.any() and (gap.any() or bi.any()):
+        idx = np.concatenate([np.flatnonzero(bi), n + np.flatnonzero(gap),
+                              2 * n + np.flatnonzero(v_act)])
+        m = idx.size
+        s_mat = self._k_all[idx][:, idx]
+        if independent is False and m > 1 and v_act.any() and (gap.any() or bi.any()):
             # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
-            # r_rd = 0 by both); keep a linearly independent subset of the active rows and
-            # let the dropped ones become inactive rows whose feasibility the region keeps
-            _, r_fac, piv = scipy.linalg.qr(e.T, mode="economic", pivoting=True)
-            diag = np.abs(np.diag(r_fac))
-            rank = int(np.sum(diag > LICQ_TOL * max(diag[0], 1e-300)))
-            if rank < e.shape[0]:
+            # r_rd = 0 by both); keep a linearly independent subset of the active rows (a
+            # pivoted Cholesky of S, rows in the order it picks them) and let the dropped
+            # ones become inactive rows whose feasibility the region keeps
+            tol = LICQ_PIVOT_TOL * float(np.max(np.diag(s_mat)))
+            _, piv, rank, _ = _pstrf(s_mat, tol=tol)
+            if rank < m:
                 owners = np.concatenate([rows.slack_dn.start + np.flatnonzero(bi),
                                          rows.gap.start + np.flatnonzero(gap),
                                          rows.speed.start + np.flatnonzero(v_act)])
-                return self.piece(pattern.without(owners[piv[rank:]]), at)
-        upper = vs == AT_UPPER
-        vb0 = np.where(upper, at.hi[rows.speed], at.lo[rows.speed])[v_act]
-        vbu = np.where(upper[:, None], self._jvhi_u, self._jvlo_u)[v_act]
-        b0 = np.concatenate([-c3[bi], at.lo[rows.gap][gap], vb0])
-        bu = np.vstack([-self._jc3_u[bi], self._jgap_u[gap], vbu])
-        m = e.shape[0]
-        kkt = np.zeros((n + m, n + m))
-        kkt[:n, :n] = self._puu
-        kkt[:n, n:] = e.T
-        kkt[n:, :n] = e
-        rhs = np.empty((n + m, 1 + n))
-        rhs[:n, 0] = -qlin0
-        rhs[:n, 1:] = -self._jq_u
-        rhs[n:, 0] = b0
-        rhs[n:, 1:] = bu
-        try:
-            sol = np.linalg.solve(kkt, rhs)
-        except np.linalg.LinAlgError:
+                return self.piece(pattern.without(owners[piv[rank:] - 1]), at,
+                                  independent=True)
+        # x_free = -Puu^-1 q (constant and u columns): the solution without the rows
+        x_free = np.empty((n, 1 + n))
+        x_free[:, 0] = -(self._puu_solve(at.q[rows.z_u])
+                         + self._w_rd * (self._pinv_e[:, :n] @ sigma))
+        x_free[:, 1:] = self._x_free_u
+        if m:
+            # the rows' right-hand sides: -c3 (r_rd = 0), the gap's and the speed's bound
+            b0_all = np.concatenate([-at.lo[rows.slack_up], at.lo[rows.gap],
+                                     np.where(vs == AT_UPPER, at.hi[rows.speed],
+                                              at.lo[rows.speed])])
+            b = np.empty((m, 1 + n))
+            b[:, 0] = b0_all[idx]
+            b[:, 1:] = self._bu_all[idx]
+            chol, info = _potrf(s_mat, lower=False, overwrite_a=True, clean=True)
+            if info != 0:
+                return None
+            # E x = b with x = x_free - Puu^-1 E' mu: S mu = E x_free - b
+            mu, info = _potrs(chol, self._e_all[idx] @ x_free - b, lower=False)
+            if info != 0:
+                return None
+            x = x_free - self._pinv_e[:, idx] @ mu
+        else:
+            chol, mu = np.zeros((0, 0)), np.zeros((0, 1 + n))
+            x = x_free
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(mu))):
             return None
-        if not np.all(np.isfinite(sol)):
-            return None
-        x0, x_u = sol[:n, 0], sol[:n, 1:]
+        x0, x_u = x[:, 0], x[:, 1:]
         # v_H = Phi_v x0 + Gam_v u_H + Lam_v lead[:N]
         vh0 = self._phi_v_h @ at.x0 + self._gam_v_h @ x0 + self._lam_v_h @ at.lead0[:n]
         vh_u = self._gam_v_h @ x_u + self._lam_lu
-        return PieceMaps(x0=x0, X=x_u, mu0=sol[n:, 0], M=sol[n:, 1:], vh0=vh0, Vh=vh_u,
-                         pattern=pattern)
+        return PieceMaps(x0=x0, X=x_u, mu0=mu[:, 0], M=mu[:, 1:], vh0=vh0, Vh=vh_u,
+                         pattern=pattern, kkt=(chol, idx))
+
+    def duals(self, maps: PieceMaps, u: np.ndarray) -> np.ndarray:
+        """The piece's multipliers of all 4N human rows at AV inputs u (OSQP's convention,
+        ``HumanRows`` order): the eliminated rows' mu = mu0 + M u, the slack rows' from the
+        slack's stationarity w_rd + y_up + y_dn = 0 (one active row carries -w_rd; both
+        active: y_dn - y_up = mu, the biactive multiplier), zero on inactive rows."""
+        rows = self.rows
+        pattern = maps.pattern
+        bi, gap = pattern.biactive, pattern.gap_active
+        v_act = pattern.speed_side != INACTIVE
+        mu = maps.mu0 + maps.M @ u
+        nb, ng = int(bi.sum()), int(gap.sum())
+        w = self._w_rd
+        y = np.zeros(rows.count)
+        y_up, y_dn = y[rows.slack_up], y[rows.slack_dn]        # views
+        y_up[pattern.slack_up] = -w
+        y_dn[pattern.slack_dn] = -w
+        y_up[bi] = (-w - mu[:nb]) / 2.0
+        y_dn[bi] = (mu[:nb] - w) / 2.0
+        y[rows.gap.start + np.flatnonzero(gap)] = mu[nb:nb + ng]
+        y[rows.speed.start + np.flatnonzero(v_act)] = mu[nb + ng:]
+        return y
+
+    def refinement(self, maps: PieceMaps, check: KKTCheck) -> np.ndarray:
+        """One step of iterative refinement of the piece's KKT solution from residuals
+        measured on the full human QP (``HumanPlanner.check_kkt``): the correction (N,) of u_H
+        that solves the piece's KKT system for the u-block of the full stationarity residual
+        and the eliminated rows' residuals (r_rd on biactive |.| rows, A z - bound on active
+        gap and speed rows). Its size estimates how far the prediction is from the exact
+        solution on its pattern."""
+        if maps.kkt is None:
+            raise ValueError("these piece maps carry no KKT factorization")
+        rows = self.rows
+        pattern = maps.pattern
+        bi = pattern.biactive
+        az = check.az
+        slack = az - check.lo          # s - r on slack_up rows, s + r on slack_dn rows
+        r_bi = (slack[rows.slack_dn][bi] - slack[rows.slack_up][bi]) / 2.0
+        gap = az[rows.gap][pattern.gap_active] - check.lo[rows.gap][pattern.gap_active]
+        vs = pattern.speed_side
+        bound = np.where(vs == AT_UPPER, check.hi[rows.speed], check.lo[rows.speed])
+        speed = (az[rows.speed] - bound)[vs != INACTIVE]
+        # K [dx; dmu] = -[r_u; r_rows]: dx = Puu^-1 a - Puu^-1 E' dmu, S dmu = E Puu^-1 a - b
+        a = -check.stationarity[rows.z_u]
+        pa = self._puu_solve(a)
+        chol, idx = maps.kkt
+        if idx.size == 0:
+            return pa
+        rhs = self._e_all[idx] @ pa + np.concatenate([r_bi, gap, speed])
+        dmu, _ = _potrs(chol, rhs, lower=False)
+        return np.asarray(pa - self._pinv_e[:, idx] @ dmu)
 
     def region(self, maps: PieceMaps, at: HumanInstant) -> Region:
         """The region of the piece ``maps``: its inactive rows feasible and its eliminated
-        multipliers of the right sign, each row with the pattern change across either end.
+        multipliers of the right sign (``Region.crossed``: the pattern change across either
+        end of each row).
 
-        Three rows per k (3N, a fixed layout): the |.| row (r_rd >= 0 or <= 0 on a single
-        active slack row; -w_rd <= mu <= w_rd when both are active), the gap row (d_H >= d_s
-        when inactive; mu <= 0 when active) and the speed row (v_min <= v_H <= v_max when
-        inactive, two-sided; the multiplier's sign when active)."""
+        Three rows per k (3N, a fixed layout, the row order of E_all): the |.| row (r_rd >= 0
+        or <= 0 on a single active slack row; -w_rd <= mu <= w_rd when both are active), the
+        gap row (d_H >= d_s when inactive; mu <= 0 when active) and the speed row (v_min <=
+        v_H <= v_max when inactive, two-sided; the multiplier's sign when active)."""
         rows = self.rows
         n = rows.horizon
         pattern = maps.pattern
-        bi = pattern.biactive
-        gap = pattern.gap_active
-        vs = pattern.speed_side
-        v_act = vs != INACTIVE
-        up1 = pattern.slack_up & ~bi
+        if maps.kkt is None:
+            raise ValueError("these piece maps carry no row indices")
+        idx = maps.kkt[1]                                   # the eliminated rows, in E_all
+        # inactive rows: the residual r_rd = R3 x + c3, the gap d_H - d_s, the speed v_H
+        r = self._e_all @ maps.X + self._j_all
+        val0 = self._e_all @ maps.x0 + self._c_sign * at.lo[self._c_rows]
         inf = np.inf
-        ks = np.arange(n)
-        k_up, k_dn = rows.slack_up.start + ks, rows.slack_dn.start + ks
-        k_gap, k_v = rows.gap.start + ks, rows.speed.start + ks
-        nb, ng = int(bi.sum()), int(gap.sum())
-        # the eliminated multipliers (order of PieceMaps: biactive, gap, speed) spread over k
-        mu_u = np.zeros((3, n, n))
-        mu_0 = np.zeros((3, n))
-        for j, (mask, start) in enumerate(((bi, 0), (gap, nb), (v_act, nb + ng))):
-            cnt = int(mask.sum())
-            mu_u[j, mask] = maps.M[start:start + cnt]
-            mu_0[j, mask] = maps.mu0[start:start + cnt]
-        r = np.empty((3 * n, n))
-        lo = np.empty(3 * n)
-        hi = np.empty(3 * n)
-        lower_row = np.empty(3 * n, dtype=int)
-        lower_to = np.empty(3 * n, dtype=int)
-        upper_row = np.empty(3 * n, dtype=int)
-        upper_to = np.empty(3 * n, dtype=int)
-        a_, b_, c_ = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)
-        # |.| residual r = R3 x + c3: s = r needs r >= 0 (binding: row N+k joins), s = -r
-        # needs r <= 0 (binding: row k joins); biactive mu = -w_rd drops row k, w_rd row N+k
-        r0 = self._r3 @ maps.x0 + at.lo[rows.slack_up]
+        up1 = pattern.slack_up & ~pattern.biactive
+        lo = np.concatenate([np.where(up1, -val0[:n], -inf), -val0[n:2 * n],
+                             at.lo[rows.speed] - val0[2 * n:]])
+        hi = np.concatenate([np.where(up1, inf, -val0[:n]), np.full(n, inf),
+                             at.hi[rows.speed] - val0[2 * n:]])
+        # eliminated rows: their multipliers mu = mu0 + M u, with the bounds of their sign
+        r[idx] = maps.M
+        block = idx // n
+        at_upper = pattern.side[rows.speed.start + idx % n] == AT_UPPER
         w = self._w_rd
-        r[a_] = np.where(bi[:, None], mu_u[0], self._r3 @ maps.X + self._jc3_u)
-        lo[a_] = np.where(bi, -w - mu_0[0], np.where(up1, -r0, -inf))
-        hi[a_] = np.where(bi, w - mu_0[0], np.where(up1, inf, -r0))
-        lower_row[a_] = np.where(bi, k_up, np.where(up1, k_dn, k_up))
-        lower_to[a_] = np.where(bi | ~up1, INACTIVE, AT_LOWER)
-        upper_row[a_] = np.where(bi, k_dn, np.where(up1, k_dn, k_up))
-        upper_to[a_] = np.where(bi | up1, INACTIVE, AT_LOWER)
-        # gap: inactive d_H >= d_s (binding: joins); active mu <= 0 (binding: leaves)
-        d0 = self._gd_h @ maps.x0 - at.lo[rows.gap]
-        r[b_] = np.where(gap[:, None], mu_u[1], self._gd_h @ maps.X - self._jgap_u)
-        lo[b_] = np.where(gap, -inf, -d0)
-        hi[b_] = np.where(gap, -mu_0[1], inf)
-        lower_row[b_] = upper_row[b_] = k_gap
-        lower_to[b_] = np.where(gap, INACTIVE, AT_LOWER)
-        upper_to[b_] = INACTIVE
-        # speed: inactive v_min <= v <= v_max (binding: that side joins); active lower
-        # mu <= 0, active upper mu >= 0 (binding: leaves)
-        v0 = self._gvh @ maps.x0
-        upper = vs == AT_UPPER
-        r[c_] = np.where(v_act[:, None], mu_u[2], self._gvh @ maps.X - self._jvlo_u)
-        lo[c_] = np.where(v_act, np.where(upper, -mu_0[2], -inf), at.lo[rows.speed] - v0)
-        hi[c_] = np.where(v_act, np.where(upper, inf, -mu_0[2]), at.hi[rows.speed] - v0)
-        lower_row[c_] = upper_row[c_] = k_v
-        lower_to[c_] = np.where(v_act, INACTIVE, AT_LOWER)
-        upper_to[c_] = np.where(v_act, INACTIVE, AT_UPPER)
+        lo[idx] = np.where(block == 0, -w, np.where((block == 2) & at_upper, 0.0, -inf)) \
+            - maps.mu0
+        hi[idx] = np.where(block == 0, w, np.where((block == 2) & at_upper, inf, 0.0)) \
+            - maps.mu0
         norm = np.maximum(np.sqrt(np.einsum("ij,ij->i", r, r)), 1e-300)
-        return Region(R=r / norm[:, None], lo=lo / norm, hi=hi / norm, lower_row=lower_row,
-                      lower_to=lower_to, upper_row=upper_row, upper_to=upper_to)
+        return Region(R=r / norm[:, None], lo=lo / norm, hi=hi / norm, pattern=pattern)
+

@@ -11,9 +11,9 @@ affine inequalities in u):
   substituted, the AV's bounds, and the region rows (3N, pieces.Region). It is solved by the
   selected backend, ``solver="daqp" | "osqp" | "cvxpy"`` (piece_qp.py).
 * Per control step (``plan``): first a fixed point over patterns (piece QP with the AV's bounds
-  only, then an independent re-solve of the human's QP for that plan; stop when the piece's
-  prediction equals it, which certifies the plan as the piece optimum inside its piece). At a
-  kink of the best response the fixed point does not settle; then a region-constrained walk
+  only, then the certified best response for that plan; stop when the piece's prediction
+  equals it, which certifies the plan as the piece optimum inside its piece). At a kink of the
+  best response the fixed point does not settle; then a region-constrained walk
   (``_solve_from``) runs to a local optimum within the step: binding inactive rows join W,
   binding multiplier-sign rows leave it, and since the old optimum lies on the common
   boundary the cost never rises; where crossing all binding rows does not descend, the
@@ -21,18 +21,27 @@ affine inequalities in u):
   its region, or where no tried neighbour lowers the cost by more than DESCENT_TOL
   (relative), or at MAX_PIECE_ITERATIONS (a safeguard; the next step resumes from there).
 * The warm start a step hands the next is one record (``WarmStart``): the shifted pattern,
-  whether it came from the walk (then the next step walks first), and the applied plan.
+  whether it came from the walk (then the next step walks first), the applied plan, and the
+  pattern of the egoistic plan's best response (DAQP's next starting working set).
 * Two starts: the warm one (shifted previous pattern) can settle in a worse local optimum
   than the egoistic plan's piece (commute: up to 0.7% above nested SLSQP from the egoistic
-  plan). A cheap screen (``_egoistic_may_win``: the egoistic plan's certified cost, or its
-  piece optimum's cost where that optimum lies inside its region) decides whether the search
-  also runs from the egoistic plan; the cheaper certified plan is kept.
-* Every plan is certified by an independent re-solve of the human's full QP (HumanPlanner with
-  the same backend; DAQP starts from the predicting piece's working set, a warm start that
-  changes its path, not the optimum it certifies, then an exact polish) for the chosen AV
-  plan; br_error is the inf-norm difference of the human inputs, and the re-solve is returned
-  as ``plan.certificate`` (the loop uses it as HV0's response). A walk result whose
-  prediction fails that check is rejected (counted: ``plan.rejected_walks``,
+  plan). A cheap screen (``_egoistic_may_win``: the egoistic plan's cost, or its piece
+  optimum's cost where that optimum lies inside its region) decides whether the search also
+  runs from the egoistic plan; the cheaper certified plan is kept. The screen takes the
+  egoistic plan's best response from a walk piece whose region holds it (KKT-certified) or
+  from DAQP without the exact polish (``HumanPlanner.screen``): only a screen.
+* Every plan is certified (``bilevel.Certifier``): the predicting piece's primal-dual pair is
+  checked against the KKT conditions of the human's full QP (real matrices and vectors:
+  stationarity, primal feasibility of all rows, dual sign, complementarity), which certifies
+  it as the optimum without a re-solve; only where that check fails is the human's QP
+  re-solved independently (HumanPlanner with the same backend, DAQP starting from the
+  piece's working set, then an exact polish). ``plan.br_error`` is the inf-norm difference
+  between the certified best response and the prediction: after a KKT check the
+  certificate is the prediction plus one refinement step on the full QP's residuals, so
+  br_error estimates the prediction's numerical error; after a re-solve it is the distance
+  to the independent answer. The certificate is ``plan.certificate`` (the loop uses it as
+  HV0's response; ``certificates`` counts the two kinds). A walk result whose prediction is
+  off by more than WALK_ACCEPT_TOL is rejected (counted: ``plan.rejected_walks``,
   ``rejected_walks``). Fallback ladder (never an exception): AV bounds as an exact l1 penalty
   (weight AVParams.soft_bound_weight) -> best certified iterate -> previous plan shifted ->
   egoistic plan.
@@ -43,7 +52,6 @@ affine inequalities in u):
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 
 import numpy as np
 from threadpoolctl import ThreadpoolController
@@ -51,31 +59,34 @@ from threadpoolctl import ThreadpoolController
 from . import qp
 from .av import AVQP, AVInstant, AVPlan, EgoisticController, speed_cap
 from .bilevel import (
+    ADJACENT_TRIES,
+    DESCENT_TOL,
     MAX_SHIFTED_STEPS,
+    BilevelCost,
     Candidate,
+    Certifier,
     Iterate,
     PieceSolution,
     WarmStart,
     bilevel_objective,
+    walk_pieces,
 )
 from .human import HumanPlan, HumanPlanner, HumanQP
 from .model import LongitudinalModel, shift_inputs
 from .params import AVParams, HumanParams, HumanWeights
 from .piece_qp import PieceCost, Solver, make_piece_solver
-from .pieces import BestResponsePieces, HumanInstant, Pattern, Region
+from .pieces import BestResponsePieces, HumanInstant, Pattern, PieceMaps, Region
 
-__all__ = ["MAX_PIECE_ITERATIONS", "StackelbergController", "bilevel_objective"]
+__all__ = ["ADJACENT_TRIES", "MAX_PIECE_ITERATIONS", "StackelbergController",
+           "bilevel_objective"]
 
 # Cap on the piece QPs of one step's walk (a safeguard: the walk stops earlier, at a piece
 # whose optimum is interior to its region or where no adjacent piece descends; bench/
 # controller.py reports how many a step takes).
 MAX_PIECE_ITERATIONS = 30
-ADJACENT_TRIES = 1   # single-row crossings tried when crossing all binding rows does not descend
 FIXED_POINT_ITERATIONS = 3
-CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the re-solved best response
+CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the certified best response
 WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
-BIND_TOL = 1e-6      # a region row binds when |lambda| * |row| exceeds this (relative to q)
-DESCENT_TOL = 1e-6   # relative: a next piece must lower the cost by more to be taken
 _BLAS = ThreadpoolController()
 
 
@@ -114,21 +125,29 @@ class StackelbergController:
         self.hqp: HumanQP = self.human.qp
         self.pieces = BestResponsePieces(self.hqp, self.model)
         self.limit_blas_threads = bool(limit_blas_threads)
-        # W'W = H/2 factors (cvxpy backend): H = L L', egoistic W = [L'/sqrt(2); 0]
-        lt = np.linalg.cholesky(self.avqp.H).T
-        self._w_ego = np.vstack([lt / np.sqrt(2.0), np.zeros((n, n))])
-        self._w_c = np.sqrt(np.cos(self.svo) / 2.0) * lt
+        self.costs = BilevelCost(self.svo, self.avqp, speed_limit, factor=solver == "cvxpy")
         self._no_region = Region.empty(n)
         self._warm = WarmStart()
+        self._step_ego: tuple[np.ndarray, np.ndarray, HumanPlan] | None = None
+        self._step_pieces: list[tuple[PieceMaps, Region]] = []   # this step's walk pieces
+        self._step_u_ego: np.ndarray | None = None       # this step's egoistic plan
+        self._screen_duals: np.ndarray | None = None     # ... its screened response's duals
         self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
         self.plans = 0              # plans since construction or reset()
+        self.cert = Certifier(self.human, self.pieces, self.model)
+        # certified best responses: by the KKT check of a prediction, or by a re-solve
+        self.certificates = self.cert.counts
 
     def reset(self) -> None:
-        """Forget the warm start (pattern, kink flag, previous plan, the OSQP / cvxpy solvers'
-        primal-dual warm starts) and the counters: the controller then plans as a fresh one."""
+        """Forget the warm start (pattern, kink flag, previous plan, egoistic hint, the OSQP /
+        cvxpy solvers' primal-dual warm starts) and the counters: the controller then plans
+        as a fresh one."""
         self._warm = WarmStart()
+        self._step_ego, self._step_u_ego, self._screen_duals = None, None, None
+        self._step_pieces = []
         self.rejected_walks = 0
         self.plans = 0
+        self.cert.reset()
         self._qp.reset()
         self.human.reset()
 
@@ -139,22 +158,6 @@ class StackelbergController:
         speeds v_H[1..N] (eq. 7)."""
         return bilevel_objective(self.svo, self.avqp.tracking_cost(av_x0, pv_speed, u_av),
                                  v_human, self.human_params.speed_limit_mps)
-
-    def _cost(self, av: AVInstant, u: np.ndarray, v_human: np.ndarray) -> float:
-        return bilevel_objective(self.svo, self.avqp.tracking_cost_from(av.ce, u), v_human,
-                                 self.human_params.speed_limit_mps)
-
-    def _upper_cost(self, maps_vh0: np.ndarray, maps_vh: np.ndarray, ce: np.ndarray
-                    ) -> PieceCost:
-        """cos(phi) C_e + sin(phi) C_c in u on a piece with v_H = vh0 + Vh u (eq. 7)."""
-        c, s = np.cos(self.svo), np.sin(self.svo)
-        h = c * self.avqp.H
-        q = c * 2.0 * self.avqp.Re.T @ ce
-        if s > 0:
-            resid0 = self.human_params.speed_limit_mps - maps_vh0
-            h = h + 2.0 * s * maps_vh.T @ maps_vh
-            q = q - 2.0 * s * maps_vh.T @ resid0
-        return PieceCost(h=h, q=q, w=np.vstack([self._w_c, np.sqrt(s) * maps_vh]))
 
     # ------------------------------------------------------------------ pieces
     def _human_instant(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray
@@ -175,8 +178,15 @@ class StackelbergController:
         return self._qp.solve_soft(cost, av.lo, av.hi), True
 
     def _egoistic_inputs(self, av: AVInstant) -> np.ndarray:
-        """The egoistic plan (phi = 0) through the selected backend, DAQP if it fails."""
-        cost = PieceCost(h=self.avqp.H, q=av.q, w=self._w_ego)
+        """The egoistic plan (phi = 0) through the selected backend, DAQP if it fails; once
+        per step."""
+        if self._step_u_ego is None:
+            self._step_u_ego = self._egoistic_qp(av)
+        return self._step_u_ego
+
+    def _egoistic_qp(self, av: AVInstant) -> np.ndarray:
+        """The egoistic QP (phi = 0) solved."""
+        cost = PieceCost(h=self.avqp.H, q=av.q, w=self.costs.w_egoistic)
         res, _ = self._solve_piece_qp(cost, av, self._no_region)
         if res.ok:
             return res.x.copy()
@@ -185,54 +195,18 @@ class StackelbergController:
 
     def _solve_from(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
                     ) -> PieceSolution | None:
-        """Walk pieces from ``pattern`` to a local optimum, at most ``max_piece_iterations``
-        piece QPs; None if the first piece has no QP solution.
+        """The piece walk from ``pattern`` (``bilevel.walk_pieces``), at most
+        ``max_piece_iterations`` piece QPs; its pieces are kept for this step."""
 
-        Each piece QP is the bilevel problem restricted to the piece's region (AV bounds and
-        region rows). Its optimum on a region boundary (binding rows) is also a point of the
-        adjacent pieces, so their optima can only be lower: the walk crosses all binding rows
-        at once, and if that piece does not descend, each of the (up to ADJACENT_TRIES)
-        single binding rows in turn. It stops at an optimum interior to its piece or where no
-        tried adjacent piece descends: a local optimum of the bilevel cost."""
-        best: PieceSolution | None = None
-        queue: list[Pattern] = [pattern.normalized()]
-        visited = {queue[0].key()}
-        it = 0
-        while queue and it < self.max_piece_iterations:
-            pattern = queue.pop(0)
-            maps = self.pieces.piece(pattern, hum)
-            it += 1
-            if maps is None:
-                continue
-            region = self.pieces.region(maps, hum)
-            cost_qp = self._upper_cost(maps.vh0, maps.Vh, av.ce)
+        def solve(maps: PieceMaps, region: Region) -> tuple[PieceCost, qp.QPResult, bool]:
+            cost_qp = self.costs.piece(maps.vh0, maps.Vh, av.ce)
             res, soft = self._solve_piece_qp(cost_qp, av, region)
-            if not res.ok:
-                continue
-            cost = self._cost(av, res.x, maps.human_speeds(res.x))
-            if best is not None and cost >= best.cost - DESCENT_TOL * (1.0 + abs(best.cost)):
-                continue        # no descent across this boundary: try the next neighbour
-            best = PieceSolution(u=res.x.copy(), pattern=maps.pattern, maps=maps, cost=cost,
-                                 iterations=it, softened=soft)
-            lam = res.y[self.avqp.rows.extra]          # the region rows' multipliers
-            binding = np.abs(lam) > BIND_TOL * (1.0 + float(np.abs(cost_qp.q).max()))
-            queue = []
-            if not binding.any():
-                break           # interior to its piece: the piece optimum is a local optimum
-            nexts = [region.crossed(maps.pattern, lam, binding)]
-            idx = np.flatnonzero(binding)
-            if idx.size > 1:
-                for i in idx[np.argsort(-np.abs(lam[idx]))][:ADJACENT_TRIES]:
-                    one = np.zeros_like(binding)
-                    one[i] = True
-                    nexts.append(region.crossed(maps.pattern, lam, one))
-            for p in nexts:
-                if p.key() not in visited:
-                    visited.add(p.key())
-                    queue.append(p)
-        if best is None:
-            return None
-        return replace(best, iterations=it, next_piece=queue[0] if queue else None)
+            return cost_qp, res, soft
+
+        return walk_pieces(self.pieces, hum, pattern, solve,
+                           lambda u, maps: self.costs.total(av.ce, u, maps.human_speeds(u)),
+                           self.avqp.rows.extra, self.max_piece_iterations,
+                           self._step_pieces)
 
     def _walk(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
               ) -> tuple[Candidate | None, int]:
@@ -241,12 +215,11 @@ class StackelbergController:
         sol = self._solve_from(pattern, av, hum)
         if sol is None:
             return None, 1
-        av_states, br = self._certify(hum.x0, sol.u, av.x0, av.pv, sol.pattern)
+        av_states, br, pred = self.cert.piece(sol.maps, sol.u, hum, av)
         if br.status not in ("solved", "solved-soft"):
             return None, sol.iterations
-        pred = sol.maps.predict(sol.u)
         if float(np.max(np.abs(pred - br.u))) > WALK_ACCEPT_TOL:
-            # The piece's prediction disagrees with the re-solved best response although the
+            # The piece's prediction disagrees with the certified best response although the
             # plan satisfies the piece's region rows (seen on a few I-80 steps with d_H within
             # 1e-5 m of d_s; cause not yet understood). Reject the walk; the step goes on down
             # the ladder (fixed point, best iterate), which predicts from a verified piece.
@@ -256,18 +229,33 @@ class StackelbergController:
         return Candidate(u=sol.u, predicted_u_human=pred, av_states=av_states, certificate=br,
                          softened=sol.softened, resume=resume, on_kink=True), sol.iterations
 
-    def _certify(self, h_x0: np.ndarray, u: np.ndarray, av_x0: np.ndarray, pv: np.ndarray,
-                 guess: Pattern | None = None) -> tuple[np.ndarray, HumanPlan]:
-        """The AV's states for inputs u and the independent best response to them (the
-        human's full QP by the selected backend; with DAQP, ``guess``, the predicting piece's
-        pattern, is only its starting working set)."""
-        av_states = self.model.predict(av_x0, u, pv)
-        return av_states, self.human.plan(h_x0, av_states[:, 1],
-                                          None if guess is None else guess.side)
+    def _egoistic_hint(self) -> Pattern | None:
+        """The pattern of this step's egoistic best response, shifted (the next step's hint),
+        or the last hint shifted when this step did not compute it."""
+        duals = self._step_ego[2].duals if self._step_ego is not None else self._screen_duals
+        if self._step_ego is not None or self._screen_duals is not None:
+            return None if duals is None else self.pieces.pattern_of(duals).shifted()
+        return None if self._warm.egoistic is None else self._warm.egoistic.shifted()
+
+    def _egoistic_response(self, av: AVInstant, hum: HumanInstant
+                           ) -> tuple[np.ndarray, np.ndarray, HumanPlan]:
+        """The egoistic plan, its states and its best response (re-solved, DAQP starting
+        from the last step's egoistic response pattern, shifted), once per step."""
+        if self._step_ego is not None:
+            return self._step_ego
+        u_ego = self._egoistic_inputs(av)
+        av_states = self.model.predict(av.x0, u_ego, av.pv)
+        br = self.cert.in_pieces(u_ego, av, hum, self._step_pieces)
+        if br is None:
+            start = self._warm.egoistic if self._warm.egoistic is not None else \
+                self._warm.pattern
+            av_states, br = self.cert.resolve(u_ego, av, hum, start)
+        self._step_ego = (u_ego, av_states, br)
+        return self._step_ego
 
     def _iterate(self, av: AVInstant, u: np.ndarray, av_states: np.ndarray, br: HumanPlan,
                  softened: bool) -> Iterate:
-        return Iterate(cost=self._cost(av, u, br.states[1:, 1]), u=u, av_states=av_states,
+        return Iterate(cost=self.costs.total(av.ce, u, br.states[1:, 1]), u=u, av_states=av_states,
                        certificate=br, softened=softened)
 
     # ------------------------------------------------------------------ planning
@@ -282,7 +270,7 @@ class StackelbergController:
             if maps is None:
                 break
             pattern = maps.pattern
-            res, soft = self._solve_piece_qp(self._upper_cost(maps.vh0, maps.Vh, av.ce), av,
+            res, soft = self._solve_piece_qp(self.costs.piece(maps.vh0, maps.Vh, av.ce), av,
                                              self._no_region)
             iterations += 1
             if not res.ok:
@@ -293,7 +281,7 @@ class StackelbergController:
                 # the cost): its best response is already known
                 av_states, br = best.av_states, best.certificate
             else:
-                av_states, br = self._certify(hum.x0, u, av.x0, av.pv, pattern)
+                av_states, br, _ = self.cert.piece(maps, u, hum, av)
             if br.status != "solved" or br.duals is None:
                 break
             pred = maps.predict(u)
@@ -309,7 +297,7 @@ class StackelbergController:
 
     def _cand_cost(self, av: AVInstant, cand: Candidate) -> float:
         """A candidate's bilevel cost at its certified best response (eq. 7)."""
-        return self._cost(av, cand.u, cand.certificate.states[1:, 1])
+        return self.costs.total(av.ce, cand.u, cand.certificate.states[1:, 1])
 
     def _egoistic_may_win(self, av: AVInstant, hum: HumanInstant, cand: Candidate) -> bool:
         """A cheap screen for the second start: the egoistic plan, or the optimum of its best
@@ -317,19 +305,32 @@ class StackelbergController:
         the true one), is cheaper than ``cand``. Only a screen: the plan kept is chosen on
         certified costs."""
         u_ego = self._egoistic_inputs(av)
-        _, br = self._certify(hum.x0, u_ego, av.x0, av.pv, cand.resume)
+        br: HumanPlan | None = None
+        if self._step_ego is not None:
+            br = self._step_ego[2]
+        else:
+            br = self.cert.in_pieces(u_ego, av, hum, self._step_pieces)
+        if br is None:
+            # DAQP's answer without the exact polish is enough to screen with (the plan kept
+            # is chosen on certified costs); it also gives the next step's hint
+            av_states = self.model.predict(av.x0, u_ego, av.pv)
+            start = self._warm.egoistic if self._warm.egoistic is not None else \
+                self._warm.pattern
+            br = self.human.screen(hum.x0, av_states[:, 1],
+                                   None if start is None else start.side)
+            self._screen_duals = br.duals
         if br.status != "solved" or br.duals is None:
             return False
         c_cand = self._cand_cost(av, cand)
         bar = c_cand - DESCENT_TOL * (1.0 + abs(c_cand))
-        if self._cost(av, u_ego, br.states[1:, 1]) < bar:
+        if self.costs.total(av.ce, u_ego, br.states[1:, 1]) < bar:
             return True
         maps = self.pieces.piece(self.pieces.pattern_of(br.duals).normalized(), hum)
         if maps is None:
             return False
-        res, _ = self._solve_piece_qp(self._upper_cost(maps.vh0, maps.Vh, av.ce), av,
+        res, _ = self._solve_piece_qp(self.costs.piece(maps.vh0, maps.Vh, av.ce), av,
                                       self._no_region)
-        if not res.ok or self._cost(av, res.x, maps.human_speeds(res.x)) >= bar:
+        if not res.ok or self.costs.total(av.ce, res.x, maps.human_speeds(res.x)) >= bar:
             return False
         # the piece's cost is the true one only inside its region
         region = self.pieces.region(maps, hum)
@@ -352,8 +353,7 @@ class StackelbergController:
             if cand is None:
                 pattern = None
         if cand is None and pattern is None:
-            u_ego = self._egoistic_inputs(av)
-            av_states, br = self._certify(hum.x0, u_ego, av.x0, av.pv)
+            u_ego, av_states, br = self._egoistic_response(av, hum)
             iterations += 1
             if br.status == "solved" and br.duals is not None:
                 pattern = self.pieces.pattern_of(br.duals)
@@ -384,11 +384,12 @@ class StackelbergController:
              pv_speed: np.ndarray) -> AVPlan:
         """One planning instant: the AV's inputs and the predicted human best response.
 
-        1. Fixed point over patterns: solve the piece QP of pattern W (AV bounds only), re-solve
-           the human's QP for the resulting plan (independently, HumanPlanner), and stop when
-           the piece's KKT prediction equals that best response (then the plan is the piece
-           optimum and lies inside the piece: a certified local solution). Otherwise take the
-           best response's pattern and repeat, at most FIXED_POINT_ITERATIONS times.
+        1. Fixed point over patterns: solve the piece QP of pattern W (AV bounds only),
+           certify the human's best response to the resulting plan (the full QP's KKT
+           conditions at the prediction, else a re-solve: ``bilevel.Certifier``), and stop
+           when the piece's prediction equals it (then the plan is the piece optimum and lies
+           inside the piece: a certified local solution). Otherwise take the best response's
+           pattern and repeat, at most FIXED_POINT_ITERATIONS times.
         2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
            from the pattern of the best certified iterate, which lies in its own piece by
            construction, so the walk can only lower the bilevel cost.
@@ -421,6 +422,10 @@ class StackelbergController:
         """``plan`` on validated inputs (t0: when the call started)."""
         n = self.model.horizon
         rejected0 = self.rejected_walks
+        self._step_ego = None
+        self._step_u_ego = None
+        self._screen_duals = None
+        self._step_pieces = []
         av, hum = self.avqp.instant(av_x0, pv), self._human_instant(av_x0, h_x0, pv)
         warm = self._warm
         cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
@@ -439,7 +444,7 @@ class StackelbergController:
             status, fallback = "solved", cand.fallback
             br_error = float(np.max(np.abs(certificate.u - u_h)))
             self._warm = WarmStart(pattern=cand.resume.shifted(), on_kink=cand.on_kink,
-                                   previous_u=u.copy())
+                                   previous_u=u.copy(), egoistic=self._egoistic_hint())
         else:
             status = "fallback"
             shifted = 0
@@ -450,11 +455,11 @@ class StackelbergController:
             else:
                 u, _, _, _ = self.egoistic.solve_inputs(av_x0, pv)
                 fallback = "egoistic"
-            av_states, certificate = self._certify(h_x0, u, av_x0, pv)
+            av_states, certificate = self.cert.resolve(u, av, hum, None)
             u_h = certificate.u          # no KKT prediction: the plan is not certified
             br_error = float("nan")
             self._warm = WarmStart(pattern=None, on_kink=warm.on_kink, previous_u=u.copy(),
-                                   shifted_steps=shifted)
+                                   shifted_steps=shifted, egoistic=self._egoistic_hint())
         human_states = self.model.predict(h_x0, u_h, np.maximum(av_states[:n, 1], 0.0))
         elapsed = time.perf_counter() - t0
         cost = self.bilevel_cost(av_x0, pv, u, human_states[1:, 1])
