@@ -369,9 +369,13 @@ class AdaptiveAVFollower(AVFollower):
             t0 = time.perf_counter()
             belief = self.estimator.update(t_s=self._k * self.model.dt_s)
             if belief is not None:
+                planned = self.beliefs[-1]
                 self.beliefs.append(belief)
-                self.controller = self.make_controller(belief)
-                self.human_params = getattr(self.controller, "human_params", None)
+                if (belief.weights, belief.tau_h_s, belief.ds_m) != (
+                        planned.weights, planned.tau_h_s, planned.ds_m):
+                    # a new model: a new controller (a kept belief keeps the warm start)
+                    self.controller = self.make_controller(belief)
+                    self.human_params = getattr(self.controller, "human_params", None)
             extra = time.perf_counter() - t0
         d = super().decide(state, ahead, behind)
         self.estimator.record_preview(d.plan_speed_mps)

@@ -47,6 +47,7 @@ class MismatchRow:
     kept_pct: float                 # gap cut / the known-human gap cut (NaN for an IDM)
     prediction_error_mps2: float    # median |u_H[0] predicted - applied| at pi/4
     min_gap_m: float                # HV0's smallest gap in either run
+    min_gap_av_m: float             # the AV's smallest gap to the PV in either run
     median_step_ms: float           # the AV's median step at pi/4 (refits included)
     belief_cosine: float = math.nan
     belief_tau_h_s: float = math.nan
@@ -129,6 +130,7 @@ def mismatch_study(db: Path | str, followers: Sequence[str], *, belief: str = "d
             thw_cut_pct=_cut(runs, "mean_time_headway_s"), kept_pct=math.nan,
             prediction_error_mps2=float(np.nanmedian(pro.trace.prediction_error)),
             min_gap_m=min(r.metrics.vehicles["HV0"].min_gap_m for r in runs),
+            min_gap_av_m=min(r.metrics.vehicles["AV"].min_gap_m for r in runs),
             median_step_ms=float(np.median(pro.trace.av_step_s)) * 1e3,
             sweep_id=sweep.sweep_id, **quality))
         progress("mismatch study", (i + 1) / len(plan))
@@ -146,7 +148,7 @@ def _with_kept(row: MismatchRow, known: float) -> MismatchRow:
 def mismatch_markdown(study: MismatchStudy) -> list[str]:
     """The report section "Model mismatch" (Markdown lines)."""
     head = ("| true HV0 | AV plans with | HV0 gap cut % | HV0 THW cut % | kept % | "
-            "pred. error m/s^2 | min gap HV0 m | belief cos / tau_H / d_s |")
+            "pred. error m/s^2 | min gap HV0 / AV m | belief cos / tau_H / d_s |")
     lines = ["## Model mismatch", "",
              f"Scenario {study.scenario}; the AV's belief {study.belief}; cuts are prosocial "
              "(phi = pi/4) vs egoistic (phi = 0); kept = gap cut as a share of the cut with the "
@@ -158,7 +160,7 @@ def mismatch_markdown(study: MismatchStudy) -> list[str]:
         kept = f"{r.kept_pct:.0f}" if math.isfinite(r.kept_pct) else "n/a"
         lines.append(f"| {r.follower} | {r.av_plans_with} | {r.gap_cut_pct:.1f} | "
                      f"{r.thw_cut_pct:.1f} | {kept} | {r.prediction_error_mps2:.2e} | "
-                     f"{r.min_gap_m:.2f} | {quality} |")
+                     f"{r.min_gap_m:.2f} / {r.min_gap_av_m:.2f} | {quality} |")
     return lines + [""]
 
 
@@ -177,17 +179,17 @@ def belief_figure(follower: str, run: RunResult, db: Path | str, path: Path) -> 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
     names = ("w_a", "w_ds", "w_rs", "w_rd")
     for j, name in enumerate(names):
-        line, = axes[0].semilogy(t, w[:, j], label=name)
+        line, = axes[0].semilogy(t, w[:, j], label=name, drawstyle="steps-post")
         if truth is not None:
             tw = truth.model.weights.as_array()
             axes[0].axhline(tw[j] / np.exp(np.mean(np.log(tw))), ls="--", color=line.get_color())
     axes[0].set_ylabel("weight / geometric mean")
-    axes[0].legend(ncol=4, fontsize=8)
+    axes[0].legend(ncol=4, fontsize=8, loc="upper right")
     for ax, values, label, attr in ((axes[1], [b.tau_h_s for b in run.beliefs], "tau_H [s]",
                                      "tau_h_s"),
                                     (axes[2], [b.ds_m for b in run.beliefs], "d_s [m]",
                                      "ds_m")):
-        ax.plot(t, values)
+        ax.plot(t, values, drawstyle="steps-post")
         if truth is not None:
             ax.axhline(getattr(truth.model, attr), ls="--", color="k")
         ax.set_ylabel(label)

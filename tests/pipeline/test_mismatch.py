@@ -109,7 +109,7 @@ def test_the_mismatch_study_cli_writes_its_report_and_stores_one_sweep_per_mode(
     assert rows[(OTHER, "truth")]["kept_pct"] == pytest.approx(100.0)
     assert rows[(OTHER, "belief+adapt")]["prediction_error_mps2"] < \
         rows[(OTHER, "belief")]["prediction_error_mps2"]
-    assert all(r["min_gap_m"] > 0 for r in doc["rows"])
+    assert all(r["min_gap_m"] > 0 and r["min_gap_av_m"] > 0 for r in doc["rows"])
     assert 0.0 < rows[(OTHER, "belief+adapt")]["belief_cosine"] <= 1.0
     assert rows[("idm", "belief")]["kept_pct"] is None        # NaN: no known IDM row
     for name in ("mismatch.md", "mismatch.csv", "fig_belief.png"):
