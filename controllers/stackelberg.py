@@ -20,6 +20,8 @@ affine inequalities in u):
   single-row neighbours are tried (ADJACENT_TRIES). It stops at a piece optimum interior to
   its region, or where no tried neighbour lowers the cost by more than DESCENT_TOL
   (relative), or at MAX_PIECE_ITERATIONS (a safeguard; the next step resumes from there).
+* At phi = 0 the bilevel cost is C_e alone: the plan is the egoistic QP's optimum and its
+  certificate one re-solve of the human's QP for it (br_error 0 by construction).
 * The warm start a step hands the next is one record (``WarmStart``): the shifted pattern,
   whether it came from the walk (then the next step walks first), the applied plan, and the
   pattern of the egoistic plan's best response (DAQP's next starting working set).
@@ -418,6 +420,31 @@ class StackelbergController:
                 return self._plan(av_x0, h_x0, pv, t0)
         return self._plan(av_x0, h_x0, pv, t0)
 
+    def _plan_egoistic(self, av: AVInstant, hum: HumanInstant, h_x0: np.ndarray, t0: float
+                       ) -> AVPlan | None:
+        """phi = 0: the bilevel cost is C_e alone, so the plan is the egoistic QP's optimum
+        and the human's best response to it, one re-solve (no pieces). None when either QP
+        fails (then the usual search and its ladder)."""
+        n = self.model.horizon
+        cost = PieceCost(h=self.avqp.H, q=av.q, w=self.costs.w_egoistic)
+        res, soft = self._solve_piece_qp(cost, av, self._no_region)
+        if not res.ok:
+            return None
+        u = res.x.copy()
+        av_states, certificate = self.cert.resolve(u, av, hum, None)
+        if certificate.status != "solved":
+            return None
+        self._warm = WarmStart(previous_u=u.copy())
+        human_states = self.model.predict(h_x0, certificate.u,
+                                          np.maximum(av_states[:n, 1], 0.0))
+        self.plans += 1
+        return AVPlan(u_av=u, av_states=av_states, u_human=certificate.u.copy(),
+                      human_states=human_states, status="solved", iterations=1,
+                      solve_time_s=time.perf_counter() - t0, br_error=0.0,
+                      fallback="soft-bounds" if soft else "",
+                      cost=self.bilevel_cost(av.x0, av.pv, u, human_states[1:, 1]),
+                      certificate=certificate, rejected_walks=0)
+
     def _plan(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray, t0: float) -> AVPlan:
         """``plan`` on validated inputs (t0: when the call started)."""
         n = self.model.horizon
@@ -427,6 +454,10 @@ class StackelbergController:
         self._screen_duals = None
         self._step_pieces = []
         av, hum = self.avqp.instant(av_x0, pv), self._human_instant(av_x0, h_x0, pv)
+        if self.svo == 0.0:
+            egoistic = self._plan_egoistic(av, hum, h_x0, t0)
+            if egoistic is not None:
+                return egoistic
         warm = self._warm
         cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
         if warm.pattern is not None and (cand is None or self._egoistic_may_win(av, hum, cand)):

@@ -210,3 +210,35 @@ def test_non_finite_input_is_a_value_error_not_a_plan(field: str) -> None:
     args[field][1] = np.nan
     with pytest.raises(ValueError, match=field):
         ctrl.plan(**args)
+
+
+def test_at_phi_zero_the_plan_is_the_egoistic_plan_and_its_exact_best_response() -> None:
+    """phi = 0 short-cuts the piece search: the AV's inputs equal EgoisticController's, and
+    the predicted human inputs equal an independent HumanPlanner solve for that plan."""
+    import numpy as np
+    from socialav.controllers import (
+        DEFAULT_HUMAN_WEIGHTS,
+        EgoisticController,
+        HumanParams,
+        HumanPlanner,
+        StackelbergController,
+    )
+
+    ctrl = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=0.0, tau_h=1.0,
+                                 speed_limit=30.0)
+    ego = EgoisticController(v_max_mps=30.0)
+    human = HumanPlanner(HumanParams(weights=DEFAULT_HUMAN_WEIGHTS, tau_h_s=1.0,
+                                     standstill_gap_m=5.0, speed_limit_mps=30.0))
+    rng = np.random.default_rng(7)
+    for _ in range(10):
+        v = rng.uniform(3.0, 25.0)
+        av = np.array([rng.uniform(10.0, 40.0), v, rng.uniform(-1.0, 1.0)])
+        hv = np.array([rng.uniform(10.0, 40.0), v + rng.uniform(-2.0, 2.0), 0.0])
+        pv = np.full(30, v + rng.uniform(-2.0, 2.0))
+        plan = ctrl.plan(av, hv, pv)
+        u_ego, _, _, _ = ego.solve_inputs(av, pv)
+        assert plan.status == "solved"
+        np.testing.assert_allclose(plan.u_av, u_ego, atol=1e-6)
+        ref = human.plan(hv, plan.av_states[:, 1])
+        np.testing.assert_allclose(plan.u_human, ref.u, atol=1e-8)
+        assert plan.br_error == 0.0
