@@ -118,3 +118,20 @@ def test_a_follower_that_changes_mid_run_is_tracked() -> None:
     assert after and all(b.tau_h_s == pytest.approx(0.8, rel=0.05) for b in after)
     assert all(b.ds_m == pytest.approx(4.0, abs=0.3) for b in after)
     assert all(cosine(b.weights, TRUE) >= 0.95 for b in after)
+
+
+def test_refits_back_off_behind_a_follower_the_qp_human_cannot_describe() -> None:
+    """HV0 an IDM: the one-step fit never meets RESTART_RMS_MPS2, so after 5 poor fits the
+    refit interval doubles up to 24 s (about 14 refits in 200 s instead of 64)."""
+    from socialav.controllers.loop import IDMFollower, run_loop
+
+    prior = Belief(0.0, DEFAULT_HUMAN_WEIGHTS, 1.0, 5.0)
+    av = _adaptive(prior)
+    hv0 = IDMFollower(IDMParams(desired_speed_mps=V_L))
+    with threadpool_limits(1):
+        run_loop(_profile(), [("AV", av), ("HV0", hv0)], dt_s=0.1, horizon=30)
+    fits = av.beliefs[1:]
+    assert all(b.rms_mps2 > 0.1 for b in fits)
+    assert 8 <= len(fits) <= 20
+    gaps = np.diff([b.t_s for b in fits])
+    assert gaps[:4] == pytest.approx([3.0] * 4) and gaps.max() == pytest.approx(24.0)
