@@ -69,8 +69,9 @@ class Decision:
     """What a follower does at one step, and what the vehicle behind can see of it.
 
     ``br_error``: for a planner that predicts the follower behind it (the Stackelberg AV), its
-    certificate (inf-norm of predicted - re-solved u_H); for that follower, the inf-norm of the
-    leader's prediction minus its own response. NaN where there is no prediction.
+    certificate (inf-norm of certified - predicted u_H, stackelberg.py); for that follower,
+    the inf-norm of the leader's prediction minus its own response. NaN where there is no
+    prediction.
     """
 
     u_mps2: float
