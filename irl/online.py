@@ -78,7 +78,9 @@ STANDSTILL_SAMPLES = 600         # ... the last this many of them
 SEED_SIGMA = 0.1                 # log-space spread of a tau_H / d_s prior centred on a seed
 KEEP_RMS_MPS2 = 0.01             # one-step: a belief that misses the window by less is kept
 RESTART_RMS_MPS2 = 0.1           # one-step: also start from the prior when the belief misses more
-BACKOFF_AFTER_FITS = 5           # poor one-step fits in a row before the refits back off
+BACKOFF_AFTER_FITS = 5           # one-step fits in a row that miss their window by more than
+BACKOFF_RMS_MPS2 = 0.5           # ... this before the refits back off (a converging human's
+                                 # misses 0.1-0.3 m/s^2 for minutes; an IDM's 0.8-1.3)
 CHANGE_S = 20.0                  # one-step: a belief that fitted well but misses the last this
 CHANGE_RMS_MPS2 = 0.5            # ... many seconds by more: HV0 changed; forget what came before
 CHANGE_ARMED_FITS = 5            # ... checked only after this many good fits in a row
@@ -349,7 +351,7 @@ def cosine(a: HumanWeights, b: HumanWeights) -> float:
 class AdaptiveAVFollower(AVFollower):
     """The AV with online IRL: observes HV0 every step, re-fits every ``refit_every_s`` and
     plans with a controller built for the current belief (``make_controller``). A one-step
-    fit that still misses its window by more than RESTART_RMS_MPS2 (a follower the QP human
+    fit that still misses its window by more than BACKOFF_RMS_MPS2 (a follower the QP human
     cannot describe, such as an IDM), BACKOFF_AFTER_FITS times in a row, doubles the interval
     to the next refit, up to ``max_refit_s``; a fit that meets it restores
     ``refit_every_s``."""
@@ -377,7 +379,7 @@ class AdaptiveAVFollower(AVFollower):
         if self._k >= self._next_fit:
             t0 = time.perf_counter()
             belief = self.estimator.update(t_s=self._k * self.model.dt_s)
-            poor = belief is not None and belief.rms_mps2 > RESTART_RMS_MPS2
+            poor = belief is not None and belief.rms_mps2 > BACKOFF_RMS_MPS2
             self._poor = self._poor + 1 if poor else 0
             self._interval = min(2 * self._interval, self.max_refit) \
                 if self._poor >= BACKOFF_AFTER_FITS else self.refit_every

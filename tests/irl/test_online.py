@@ -121,17 +121,23 @@ def test_a_follower_that_changes_mid_run_is_tracked() -> None:
 
 
 def test_refits_back_off_behind_a_follower_the_qp_human_cannot_describe() -> None:
-    """HV0 an IDM: the one-step fit never meets RESTART_RMS_MPS2, so after 5 poor fits the
-    refit interval doubles up to 24 s (about 14 refits in 200 s instead of 64)."""
+    """HV0 an IDM: every 3 s until 5 fits in a row miss their window by more than
+    BACKOFF_RMS_MPS2; then the interval doubles (6, 12, 24 s, capped at 24 s)."""
     from socialav.controllers.loop import IDMFollower, run_loop
+    from socialav.irl.online import BACKOFF_AFTER_FITS, BACKOFF_RMS_MPS2
 
     prior = Belief(0.0, DEFAULT_HUMAN_WEIGHTS, 1.0, 5.0)
     av = _adaptive(prior)
     hv0 = IDMFollower(IDMParams(desired_speed_mps=V_L))
     with threadpool_limits(1):
-        run_loop(_profile(), [("AV", av), ("HV0", hv0)], dt_s=0.1, horizon=30)
+        run_loop(_profile(300.0), [("AV", av), ("HV0", hv0)], dt_s=0.1, horizon=30)
     fits = av.beliefs[1:]
-    assert all(b.rms_mps2 > 0.1 for b in fits)
-    assert 8 <= len(fits) <= 20
-    gaps = np.diff([b.t_s for b in fits])
-    assert gaps[:4] == pytest.approx([3.0] * 4) and gaps.max() == pytest.approx(24.0)
+    t = np.array([b.t_s for b in fits])
+    poor = np.array([b.rms_mps2 > BACKOFF_RMS_MPS2 for b in fits])
+    streak = next(i for i in range(BACKOFF_AFTER_FITS - 1, len(fits))
+                  if poor[i - BACKOFF_AFTER_FITS + 1:i + 1].all())
+    gaps = np.diff(t)
+    assert gaps[:streak] == pytest.approx([3.0] * streak)
+    assert gaps[streak] == pytest.approx(6.0)
+    assert gaps.max() == pytest.approx(24.0)
+    assert len(fits) < (300.0 - 10.0) / 3.0 - 10     # 97 refits without the back-off
