@@ -349,11 +349,7 @@ class HumanPlanner:
         n = self.model.horizon
         lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)
         q, lo, hi = self.qp.vectors(x0, lead)
-        res = qp.solve_dense(self._h_screen, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
-                             active=active_guess)
-        if not res.ok and active_guess is not None:
-            res = qp.solve_dense(self._h_screen, q, self._a_dense, lo, hi,
-                                 primal_tol=PRIMAL_TOL)
+        res = self._daqp(self._h_screen, q, lo, hi, active_guess)
         if not res.ok:
             return self.plan(human_state, lead_speed)
         z = res.x
@@ -362,6 +358,15 @@ class HumanPlanner:
         return HumanPlan(u=u.copy(), states=self.model.predict(x0, u, lead[:n]),
                          status="solved", solve_time_s=time.perf_counter() - t0,
                          iterations=res.iterations, cost=cost, duals=res.y)
+
+    def _daqp(self, h: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              active_guess: np.ndarray | None) -> qp.QPResult:
+        """DAQP from ``active_guess`` (a warm start), repeated cold when that fails."""
+        res = qp.solve_dense(h, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
+                             active=active_guess)
+        if not res.ok and active_guess is not None:
+            res = qp.solve_dense(h, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL)
+        return res
 
     def plan(self, human_state: np.ndarray, lead_speed: np.ndarray,
              active_guess: np.ndarray | None = None) -> HumanPlan:
@@ -384,11 +389,7 @@ class HumanPlanner:
                 if res.ok:      # exact on OSQP's active set (as the DAQP path below)
                     res = qp.polish(self.qp.P, q, self.qp.A, lo, hi, res) or res
             else:
-                res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
-                                     active=active_guess)
-                if not res.ok and active_guess is not None:
-                    res = qp.solve_dense(self._h_dense, q, self._a_dense, lo, hi,
-                                         primal_tol=PRIMAL_TOL)
+                res = self._daqp(self._h_dense, q, lo, hi, active_guess)
                 if not res.ok:
                     res = qp.solve_dense(self._h_retry, q, self._a_dense, lo, hi,
                                          primal_tol=PRIMAL_TOL)

@@ -32,10 +32,10 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..controllers.human import HumanPlanner
+from ..controllers.loop import SOLVED
 from ..controllers.model import LongitudinalModel
 from ..controllers.params import HumanParams, HumanWeights
 
-SOLVED = ("solved", "solved-soft")
 FAILED_INPUT_MPS2 = 10.0        # a guess whose QP fails on a step "predicts" this input
 TAU_RANGE_S = (0.2, 4.0)
 DS_RANGE_M = (0.5, 15.0)

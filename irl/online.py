@@ -185,7 +185,7 @@ class OnlineIRL:
         sigma_tau = sigma_ds = 0.5
         seeds: dict[str, float] = {}
         fixed_ds = None
-        regression = self._regression()
+        regression = None if len(self._standstill) >= 10 else self._regression()
         if len(self._standstill) >= 10:
             # the gap bound binds at some step (it does when HV0 stands, and the smallest gap
             # may come while moving): d_s is then the smallest observed gap, to the mm (one mm

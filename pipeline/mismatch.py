@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -142,7 +142,7 @@ def mismatch_study(db: Path | str, followers: Sequence[str], *, belief: str = "d
 
 def _with_kept(row: MismatchRow, known: float) -> MismatchRow:
     kept = 100.0 * row.gap_cut_pct / known if math.isfinite(known) and known else math.nan
-    return MismatchRow(**{**asdict(row), "kept_pct": kept})
+    return replace(row, kept_pct=kept)
 
 
 def mismatch_markdown(study: MismatchStudy) -> list[str]:
