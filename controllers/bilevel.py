@@ -26,6 +26,9 @@ def bilevel_objective(svo: float, tracking_cost: float, v_human: np.ndarray,
     return float(np.cos(svo) * tracking_cost + np.sin(svo) * c_c)
 
 
+H_CACHE = 1024     # piece Hessians kept (BilevelCost)
+
+
 class BilevelCost:
     """The AV's cost (eq. 7) at angle phi, as a number and, on a piece where the human's
     speeds are affine in u (v_H = vh0 + Vh u), as a QP in u. ``factor``: also build the
@@ -40,6 +43,11 @@ class BilevelCost:
         self.w_egoistic = np.vstack([lt / np.sqrt(2.0), np.zeros((n, n))])
         self._w_c = np.sqrt(np.cos(svo) / 2.0) * lt
         self._no_factor = np.zeros((0, n))
+        self._h_c = np.cos(svo) * avqp.H
+        self._q_ce = np.cos(svo) * 2.0 * avqp.Re.T
+        # H of a piece depends on its Vh alone, which pieces.PieceForm keeps per pattern: H by
+        # the identity of Vh (the array itself kept, so an id is never reused while cached)
+        self._h_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def total(self, ce: np.ndarray, u: np.ndarray, v_human: np.ndarray) -> float:
         """cos(phi) C_e + sin(phi) C_c for inputs u (CTH residual at u = 0: ce) and the
@@ -47,15 +55,27 @@ class BilevelCost:
         return bilevel_objective(self.svo, self.avqp.tracking_cost_from(ce, u), v_human,
                                  self.speed_limit_mps)
 
+    def _piece_h(self, vh: np.ndarray, s: float) -> np.ndarray:
+        """cos(phi) H_e + 2 sin(phi) Vh'Vh, cached by Vh (read-only arrays only)."""
+        hit = self._h_cache.get(id(vh))
+        if hit is not None and hit[0] is vh:
+            return hit[1]
+        h = self._h_c + 2.0 * s * (vh.T @ vh)
+        if not vh.flags.writeable:
+            if len(self._h_cache) >= H_CACHE:
+                self._h_cache.clear()
+            h.setflags(write=False)
+            self._h_cache[id(vh)] = (vh, h)
+        return h
+
     def piece(self, vh0: np.ndarray, vh: np.ndarray, ce: np.ndarray) -> PieceCost:
         """cos(phi) C_e + sin(phi) C_c in u on a piece with v_H = vh0 + Vh u (eq. 7)."""
-        c, s = np.cos(self.svo), np.sin(self.svo)
-        h = c * self.avqp.H
-        q = c * 2.0 * self.avqp.Re.T @ ce
+        s = np.sin(self.svo)
+        h = self._h_c
+        q = self._q_ce @ ce
         if s > 0:
-            resid0 = self.speed_limit_mps - vh0
-            h = h + 2.0 * s * vh.T @ vh
-            q = q - 2.0 * s * vh.T @ resid0
+            h = self._piece_h(vh, s)
+            q = q - 2.0 * s * (vh.T @ (self.speed_limit_mps - vh0))
         w = np.vstack([self._w_c, np.sqrt(s) * vh]) if self.factor else self._no_factor
         return PieceCost(h=h, q=q, w=w)
 

@@ -119,15 +119,34 @@ class DaqpPieceQP:
     def __init__(self, g: np.ndarray, horizon: int, soft_weight: float) -> None:
         self.g, self.n = g, horizon
         self.soft = SoftBounds(g, horizon, soft_weight)
+        # DAQP's starting working sets: this step's solves (active sets) and the last step's
+        self._step_lo: np.ndarray | None = None
+        self._prev: list[np.ndarray] = []
+        self._cur: list[np.ndarray] = []
 
     def solve(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray, r: np.ndarray,
               r_lo: np.ndarray, r_hi: np.ndarray) -> qp.QPResult:
-        # a warm start from the previous piece's active AV bounds was measured: 21 DAQP
-        # iterations instead of 14 cold, no faster (DAQP's cost here is mostly its setup)
-        a = np.vstack([self.g, r]) if r.shape[0] else self.g
-        return qp.solve_dense(cost.h, cost.q, a, np.concatenate([lo, r_lo]),
-                              np.concatenate([hi, r_hi]), n_simple=self.n,
-                              primal_tol=PRIMAL_TOL)
+        # DAQP starts from the working set of the same call one step before (by its place in
+        # the step: the steps' walks repeat). Measured against a cold start on 600 commute
+        # piece QPs: 53-71 us instead of 103-179 us with the right set (1 iteration instead
+        # of 42-75); on the commute 81% of the AV-bounds-only QPs had the same active set as
+        # one step before. Tried and dropped: the last QP's active set (a walk's successive
+        # pieces differ in 15 of about 19 active rows), and solving the equality QP on a
+        # guessed set with a KKT check in numpy (63-69 us: no faster than DAQP warm).
+        m = r.shape[0]
+        if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
+            return _empty(cost.q.shape[0], lo.shape[0] + m)
+        if lo is not self._step_lo:          # a new control step (AVInstant's bounds)
+            self._step_lo, self._prev, self._cur = lo, self._cur, []
+        i = len(self._cur)
+        guess = self._prev[i] if i < len(self._prev) and self._prev[i].shape[0] == \
+            lo.shape[0] + m else None
+        a = np.vstack([self.g, r]) if m else self.g
+        res = qp.solve_dense(cost.h, cost.q, a, np.concatenate([lo, r_lo]),
+                             np.concatenate([hi, r_hi]), n_simple=self.n,
+                             primal_tol=PRIMAL_TOL, active=guess)
+        self._cur.append(side_of(res.y) if res.ok else np.zeros(0, dtype=np.int8))
+        return res
 
     def solve_soft(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray) -> qp.QPResult:
         h, f, lo_s, hi_s = self.soft.data(cost, lo, hi)
@@ -136,7 +155,20 @@ class DaqpPieceQP:
         return self.soft.result(res.x, res.y, res.status, res.iterations)
 
     def reset(self) -> None:
-        """DAQP keeps nothing between solves."""
+        """Forget the last active sets (the guesses)."""
+        self._step_lo, self._prev, self._cur = None, [], []
+
+
+def side_of(y: np.ndarray) -> np.ndarray:
+    """The active set of a solution with multipliers y: -1 at a lower bound, +1 at an upper
+    one, 0 inactive (OSQP's sign convention; DAQP's starting working set)."""
+    return np.sign(y).astype(np.int8)
+
+
+def _empty(n: int, m: int) -> qp.QPResult:
+    """The result of a QP whose bounds cross (lo > hi): infeasible, not solved."""
+    return qp.QPResult(x=np.full(n, np.nan), y=np.zeros(m), status="infeasible", iterations=0,
+                       polished=False)
 
 
 def _polished(h: np.ndarray, q: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
@@ -253,6 +285,8 @@ class CvxpyPieceQP:
         m = r.shape[0]
         if m > self.m_max:
             raise ValueError(f"a region has at most {self.m_max} rows, got {m}")
+        if np.any(r_lo > r_hi):
+            return _empty(cost.q.shape[0], lo.shape[0] + m)
         n_fixed = self._a_hard.shape[0] - self.m_max
         self._a_hard[n_fixed:] = 0.0
         self._a_hard[n_fixed:n_fixed + m] = r

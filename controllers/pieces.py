@@ -16,6 +16,7 @@ Row layout of the human QP: ``HumanRows`` (human.py). Multiplier signs follow OS
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,9 @@ AT_LOWER = -1
 AT_UPPER = 1
 DUAL_TOL = 1e-9       # a dual is nonzero above this, relative to 1 + the largest weight
 LICQ_PIVOT_TOL = 1e-12  # relative pivot of S = E Puu^-1 E' below which an active row is dependent
+FORM_CACHE = 512      # piece forms kept per controller (about 40 KB each)
+FLAT_ROW = 1e-9       # a region row of smaller norm is constant in u
+FLAT_TOL = 1e-9       # a constant row holds if within this of its bounds (relative)
 _potrf, _potrs, _pstrf = scipy.linalg.lapack.get_lapack_funcs(("potrf", "potrs", "pstrf"),
                                                               (np.zeros(1),))
 
@@ -45,17 +49,28 @@ class Pattern:
     rows: HumanRows
 
     def __post_init__(self) -> None:
-        side = np.array(self.side, dtype=int)
+        side = self.side
+        if type(side) is np.ndarray and side.dtype == np.int_ and not side.flags.writeable:
+            if side.shape == (self.rows.count,):
+                return          # already a read-only int array (the methods below): kept
+        side = np.array(side, dtype=int)
         if side.shape != (self.rows.count,):
             raise ValueError(f"a pattern needs {self.rows.count} rows, got {side.shape}")
         side.setflags(write=False)
         object.__setattr__(self, "side", side)
 
     @classmethod
+    def _of(cls, side: np.ndarray, rows: HumanRows) -> Pattern:
+        """A pattern taking ownership of a fresh int array (no copy)."""
+        side.setflags(write=False)
+        return cls(side, rows)
+
+    @classmethod
     def from_duals(cls, duals: np.ndarray, tol: float, rows: HumanRows) -> Pattern:
         """The active pattern of a best response: rows with a nonzero dual are active."""
-        return cls(np.where(duals > tol, AT_UPPER, np.where(duals < -tol, AT_LOWER, INACTIVE)),
-                   rows)
+        return cls._of(np.where(duals > tol, AT_UPPER,
+                                np.where(duals < -tol, AT_LOWER, INACTIVE)).astype(np.int_),
+                       rows)
 
     @property
     def slack_up(self) -> np.ndarray:
@@ -89,20 +104,20 @@ class Pattern:
         up, slacks = side[self.rows.slack_up], side[self.rows.slacks]   # views
         up[(up == INACTIVE) & (side[self.rows.slack_dn] == INACTIVE)] = AT_LOWER
         slacks[slacks > 0] = AT_LOWER
-        return Pattern(side, self.rows)
+        return Pattern._of(side, self.rows)
 
     def shifted(self) -> Pattern:
         """The pattern one step on (each block of N rows as ``shift_inputs``): the next control
         step's warm start."""
         n = self.rows.horizon
-        return Pattern(np.concatenate([shift_inputs(b) for b in self.side.reshape(4, n)]),
-                       self.rows)
+        return Pattern._of(np.concatenate([shift_inputs(b) for b in self.side.reshape(4, n)]),
+                           self.rows)
 
     def without(self, rows: np.ndarray) -> Pattern:
         """The pattern with the given rows made inactive."""
         side = self.side.copy()
         side[rows] = INACTIVE
-        return Pattern(side, self.rows)
+        return Pattern._of(side, self.rows)
 
     def key(self) -> bytes:
         """Hashable identity (the walk's visited set)."""
@@ -121,6 +136,44 @@ class HumanInstant:
     hi: np.ndarray
 
 
+@dataclass(frozen=True, eq=False)
+class PieceForm:
+    """The part of a piece that depends on its pattern alone (``BestResponsePieces.form``):
+    the eliminated rows ``idx`` (in E_all) and the factor of their Schur complement, the maps'
+    u-columns X, M, Vh, the terms of the constant column, and the region's
+    unit-norm rows R with their bounds relative to the rows' values at u = 0 (lo, hi; the
+    inactive speed rows ``speed_rows`` add the instant's speed bounds)."""
+
+    pattern: Pattern
+    idx: np.ndarray
+    chol: np.ndarray
+    X: np.ndarray
+    M: np.ndarray
+    Vh: np.ndarray
+    e_idx: np.ndarray
+    pinv_idx: np.ndarray
+    sigma_term: np.ndarray
+    b_sel: np.ndarray
+    R: np.ndarray
+    norm: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    speed_rows: np.ndarray
+    flat: np.ndarray      # rows constant in u (R's row zero, norm 1): ``region`` decides them
+
+
+@dataclass(frozen=True, eq=False)
+class _InstantTerms:
+    """The pattern-free terms of one instant's pieces: Puu^-1 q_u, the rows' right-hand sides
+    b0_all (4N: -c3, gap lower, speed lower, speed upper), v_H's part from x_H[0] and the
+    lead, and the rows' constant values c0."""
+
+    x_free: np.ndarray
+    b0_all: np.ndarray
+    vh_base: np.ndarray
+    c0: np.ndarray
+
+
 @dataclass(frozen=True)
 class PieceMaps:
     """Affine maps of one piece: u_H = x0 + X u, eliminated multipliers mu = mu0 + M u,
@@ -136,6 +189,7 @@ class PieceMaps:
     pattern: Pattern  # the pattern actually used (after the LICQ repair)
     kkt: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
     # (Cholesky factor of the Schur complement S, the eliminated rows' indices in E_all)
+    form: PieceForm | None = field(default=None, repr=False)   # the instant-free part
 
     def predict(self, u: np.ndarray) -> np.ndarray:
         """The human's inputs u_H (N,) for AV inputs u."""
@@ -202,7 +256,7 @@ class Region:
                     side[j] = INACTIVE
                 else:
                     side[j] = AT_UPPER if upper else AT_LOWER
-        return Pattern(side, rows).normalized()
+        return Pattern._of(side, rows).normalized()
 
 
 class BestResponsePieces:
@@ -258,6 +312,8 @@ class BestResponsePieces:
                                        np.arange(rows.gap.start, rows.gap.stop),
                                        np.arange(rows.speed.start, rows.speed.stop)])
         self._c_sign = np.concatenate([np.ones(n), -np.ones(n), np.zeros(n)])
+        self._forms: OrderedDict[bytes, PieceForm | None] = OrderedDict()
+        self._last_instant: tuple[HumanInstant, _InstantTerms] | None = None
 
     def _puu_solve(self, b: np.ndarray) -> np.ndarray:
         """Puu^-1 b by its Cholesky factor (LAPACK potrs: scipy's cho_solve wrapper costs
@@ -273,19 +329,56 @@ class BestResponsePieces:
         """The active pattern of a best response with these duals."""
         return Pattern.from_duals(duals, self._dual_tol, self.rows)
 
-    def piece(self, pattern: Pattern, at: HumanInstant, independent: bool = False
-              ) -> PieceMaps | None:
+    def piece(self, pattern: Pattern, at: HumanInstant) -> PieceMaps | None:
         """Eliminate the human's KKT equalities for ``pattern`` (eq. 19).
 
         With the slack s eliminated (s = r on row k, s = -r on row N+k, r = 0 when both are
         active), the piece's problem in u_H is min 1/2 x'Puu x + (q_u + w_rd sum sigma_k R3[k])'x
         s.t. E x = b, with E the biactive |.| rows, the active gap and speed rows. Its KKT
-        system [Puu E'; E 0][x; mu] = [-q; b] is solved once for the constant and all N
-        columns of u (q and b are affine in u through the AV's speeds), by the Schur
-        complement S = E Puu^-1 E' (Puu is fixed: Puu^-1 E_all' and E_all Puu^-1 E_all' of
-        all 3N candidate rows are precomputed, so S is a submatrix and one Cholesky).
-        ``independent``: the active rows are known to be linearly independent (the LICQ
-        repair's own second call)."""
+        system [Puu E'; E 0][x; mu] = [-q; b] is solved for the constant and all N columns of
+        u (q and b are affine in u through the AV's speeds) by the Schur complement S = E
+        Puu^-1 E'. Everything but the constant column depends on the pattern alone (Puu, E
+        and the u-columns of q and b are fixed), so that part (``PieceForm``: S's factor, the
+        maps' u-columns, the region's rows) is computed once per pattern and kept
+        (FORM_CACHE patterns, least recently used dropped); an instant costs a few
+        matrix-vector products."""
+        form = self.form(pattern)
+        if form is None:
+            return None
+        inst = self._instant_terms(at)
+        m = form.idx.size
+        x0 = -(inst.x_free + form.sigma_term)
+        if m:
+            mu0, info = _potrs(form.chol, form.e_idx @ x0 - inst.b0_all[form.b_sel], lower=False)
+            if info != 0:
+                return None
+            mu0 = np.asarray(mu0)
+            x0 = x0 - form.pinv_idx @ mu0
+        else:
+            mu0 = np.zeros(0)
+        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(mu0))):
+            return None
+        vh0 = inst.vh_base + self._gam_v_h @ x0
+        return PieceMaps(x0=x0, X=form.X, mu0=mu0, M=form.M, vh0=vh0, Vh=form.Vh,
+                         pattern=form.pattern, kkt=(form.chol, form.idx), form=form)
+
+    def form(self, pattern: Pattern) -> PieceForm | None:
+        """The instant-free part of ``pattern``'s piece (cached; None when its KKT system is
+        singular)."""
+        key = pattern.key()
+        cache = self._forms
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        form = self._build_form(pattern)
+        cache[key] = form
+        if len(cache) > FORM_CACHE:
+            cache.popitem(last=False)
+        return form
+
+    def _build_form(self, pattern: Pattern, independent: bool = False) -> PieceForm | None:
+        """``form`` computed. ``independent``: the active rows are known to be linearly
+        independent (the LICQ repair's own second call)."""
         rows = self.rows
         n = rows.horizon
         bi = pattern.biactive
@@ -308,40 +401,75 @@ class BestResponsePieces:
                 owners = np.concatenate([rows.slack_dn.start + np.flatnonzero(bi),
                                          rows.gap.start + np.flatnonzero(gap),
                                          rows.speed.start + np.flatnonzero(v_act)])
-                return self.piece(pattern.without(owners[piv[rank:] - 1]), at,
-                                  independent=True)
-        # x_free = -Puu^-1 q (constant and u columns): the solution without the rows
-        x_free = np.empty((n, 1 + n))
-        x_free[:, 0] = -(self._puu_solve(at.q[rows.z_u])
-                         + self._w_rd * (self._pinv_e[:, :n] @ sigma))
-        x_free[:, 1:] = self._x_free_u
+                return self._build_form(pattern.without(owners[piv[rank:] - 1]),
+                                        independent=True)
+        sigma_term = self._w_rd * (self._pinv_e[:, :n] @ sigma)
+        # the rows' right-hand sides in the instant's b0_all (4N: -c3, the gap's lower bound,
+        # the speed's lower and upper bounds): which entry each eliminated row takes
+        k = idx % n
+        block = idx // n
+        at_upper = vs[k] == AT_UPPER
+        b_sel = np.where(block < 2, idx, np.where(at_upper, 3 * n + k, 2 * n + k))
         if m:
-            # the rows' right-hand sides: -c3 (r_rd = 0), the gap's and the speed's bound
-            b0_all = np.concatenate([-at.lo[rows.slack_up], at.lo[rows.gap],
-                                     np.where(vs == AT_UPPER, at.hi[rows.speed],
-                                              at.lo[rows.speed])])
-            b = np.empty((m, 1 + n))
-            b[:, 0] = b0_all[idx]
-            b[:, 1:] = self._bu_all[idx]
             chol, info = _potrf(s_mat, lower=False, overwrite_a=True, clean=True)
             if info != 0:
                 return None
-            # E x = b with x = x_free - Puu^-1 E' mu: S mu = E x_free - b
-            mu, info = _potrs(chol, self._e_all[idx] @ x_free - b, lower=False)
+            e_idx = self._e_all[idx]
+            pinv_idx = self._pinv_e[:, idx]
+            # E X = Bu with X = X_free - Puu^-1 E' M: S M = E X_free - Bu
+            mu_u, info = _potrs(chol, e_idx @ self._x_free_u - self._bu_all[idx], lower=False)
             if info != 0:
                 return None
-            x = x_free - self._pinv_e[:, idx] @ mu
+            x_u = self._x_free_u - pinv_idx @ mu_u
         else:
-            chol, mu = np.zeros((0, 0)), np.zeros((0, 1 + n))
-            x = x_free
-        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(mu))):
+            chol, mu_u = np.zeros((0, 0)), np.zeros((0, n))
+            e_idx, pinv_idx = np.zeros((0, n)), np.zeros((n, 0))
+            x_u = self._x_free_u
+        if not (np.all(np.isfinite(x_u)) and np.all(np.isfinite(mu_u))):
             return None
-        x0, x_u = x[:, 0], x[:, 1:]
-        # v_H = Phi_v x0 + Gam_v u_H + Lam_v lead[:N]
-        vh0 = self._phi_v_h @ at.x0 + self._gam_v_h @ x0 + self._lam_v_h @ at.lead0[:n]
         vh_u = self._gam_v_h @ x_u + self._lam_lu
-        return PieceMaps(x0=x0, X=x_u, mu0=mu[:, 0], M=mu[:, 1:], vh0=vh0, Vh=vh_u,
-                         pattern=pattern, kkt=(chol, idx))
+        # the region's rows (``region``): inactive rows E_all X + J_all, eliminated rows M;
+        # their bounds relative to the instant's values (row value at u = 0), unit-norm rows
+        r = self._e_all @ x_u + self._j_all
+        r[idx] = mu_u
+        norm = np.sqrt(np.einsum("ij,ij->i", r, r))
+        # rows constant in u (a k = 0 row where u_H[0] does not depend on u, norms 1e-20 to
+        # 1e-11 against 1e-6 and up): normalized, rounding noise would become a row
+        flat = norm < FLAT_ROW
+        r[flat] = 0.0
+        norm[flat] = 1.0
+        inf = np.inf
+        up1 = pattern.slack_up & ~bi
+        lo = np.concatenate([np.where(up1, 0.0, -inf), np.zeros(n), np.zeros(n)])
+        hi = np.concatenate([np.where(up1, inf, 0.0), np.full(n, inf), np.zeros(n)])
+        lo[idx] = np.where(block == 0, -self._w_rd,
+                           np.where((block == 2) & at_upper, 0.0, -inf))
+        hi[idx] = np.where(block == 0, self._w_rd,
+                           np.where((block == 2) & at_upper, inf, 0.0))
+        inactive = np.ones(3 * n, dtype=bool)
+        inactive[idx] = False
+        speed_rows = np.flatnonzero(inactive[2 * n:])     # inactive speed rows (k)
+        for a in (x_u, mu_u, vh_u, r, norm, lo, hi):
+            a.setflags(write=False)
+        return PieceForm(pattern=pattern, idx=idx, chol=chol, X=x_u, M=mu_u, Vh=vh_u,
+                         e_idx=e_idx, pinv_idx=pinv_idx,
+                         sigma_term=sigma_term, b_sel=b_sel, R=r / norm[:, None], norm=norm,
+                         lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat))
+
+    def _instant_terms(self, at: HumanInstant) -> _InstantTerms:
+        """The pattern-free terms of an instant's pieces, once per instant."""
+        if self._last_instant is not None and self._last_instant[0] is at:
+            return self._last_instant[1]
+        rows = self.rows
+        n = rows.horizon
+        terms = _InstantTerms(
+            x_free=self._puu_solve(at.q[rows.z_u]),
+            b0_all=np.concatenate([-at.lo[rows.slack_up], at.lo[rows.gap], at.lo[rows.speed],
+                                   at.hi[rows.speed]]),
+            vh_base=self._phi_v_h @ at.x0 + self._lam_v_h @ at.lead0[:n],
+            c0=self._c_sign * at.lo[self._c_rows])
+        self._last_instant = (at, terms)
+        return terms
 
     def duals(self, maps: PieceMaps, u: np.ndarray) -> np.ndarray:
         """The piece's multipliers of all 4N human rows at AV inputs u (OSQP's convention,
@@ -402,31 +530,26 @@ class BestResponsePieces:
         Three rows per k (3N, a fixed layout, the row order of E_all): the |.| row (r_rd >= 0
         or <= 0 on a single active slack row; -w_rd <= mu <= w_rd when both are active), the
         gap row (d_H >= d_s when inactive; mu <= 0 when active) and the speed row (v_min <=
-        v_H <= v_max when inactive, two-sided; the multiplier's sign when active)."""
-        rows = self.rows
-        n = rows.horizon
-        pattern = maps.pattern
-        if maps.kkt is None:
-            raise ValueError("these piece maps carry no row indices")
-        idx = maps.kkt[1]                                   # the eliminated rows, in E_all
-        # inactive rows: the residual r_rd = R3 x + c3, the gap d_H - d_s, the speed v_H
-        r = self._e_all @ maps.X + self._j_all
-        val0 = self._e_all @ maps.x0 + self._c_sign * at.lo[self._c_rows]
-        inf = np.inf
-        up1 = pattern.slack_up & ~pattern.biactive
-        lo = np.concatenate([np.where(up1, -val0[:n], -inf), -val0[n:2 * n],
-                             at.lo[rows.speed] - val0[2 * n:]])
-        hi = np.concatenate([np.where(up1, inf, -val0[:n]), np.full(n, inf),
-                             at.hi[rows.speed] - val0[2 * n:]])
-        # eliminated rows: their multipliers mu = mu0 + M u, with the bounds of their sign
-        r[idx] = maps.M
-        block = idx // n
-        at_upper = pattern.side[rows.speed.start + idx % n] == AT_UPPER
-        w = self._w_rd
-        lo[idx] = np.where(block == 0, -w, np.where((block == 2) & at_upper, 0.0, -inf)) \
-            - maps.mu0
-        hi[idx] = np.where(block == 0, w, np.where((block == 2) & at_upper, inf, 0.0)) \
-            - maps.mu0
-        norm = np.maximum(np.sqrt(np.einsum("ij,ij->i", r, r)), 1e-300)
-        return Region(R=r / norm[:, None], lo=lo / norm, hi=hi / norm, pattern=pattern)
-
+        v_H <= v_max when inactive, two-sided; the multiplier's sign when active). The rows
+        are the pattern's (``PieceForm``); the instant moves their bounds."""
+        form = maps.form
+        if form is None:
+            raise ValueError("these piece maps carry no piece form")
+        n = self.rows.horizon
+        # the rows' values at u = 0: r_rd = R3 x0 + c3, d_H - d_s, v_H (inactive rows), and
+        # the eliminated rows' multipliers mu0
+        val0 = self._e_all @ maps.x0 + self._instant_terms(at).c0
+        val0[form.idx] = maps.mu0
+        lo = form.lo - val0
+        hi = form.hi - val0
+        k = form.speed_rows
+        lo[2 * n + k] += at.lo[self.rows.speed][k]
+        hi[2 * n + k] += at.hi[self.rows.speed][k]
+        if form.flat.size:
+            # a row constant in u holds everywhere (no row) or nowhere (lo > hi: no region)
+            f = form.flat
+            holds = (lo[f] <= FLAT_TOL * (1.0 + np.abs(val0[f])))
+            holds &= (hi[f] >= -FLAT_TOL * (1.0 + np.abs(val0[f])))
+            lo[f] = np.where(holds, -np.inf, 1.0)
+            hi[f] = np.where(holds, np.inf, 0.0)
+        return Region(R=form.R, lo=lo / form.norm, hi=hi / form.norm, pattern=form.pattern)
