@@ -236,22 +236,20 @@ class Region:
         rows = pattern.rows
         n = rows.horizon
         side = pattern.side.copy()
-        bi = pattern.biactive
-        for i in np.flatnonzero(binding):       # a few rows: a loop is cheaper than masks
-            block, k = divmod(int(i), n)
+        # row starts (HumanRows): slack_up 0, slack_dn n, gap 2n, speed 3n
+        for i in np.flatnonzero(binding).tolist():   # a few rows: a loop beats masks
+            block, k = divmod(i, n)
             upper = bool(duals[i] > 0)
             if block == 0:
-                if bi[k]:
-                    side[(rows.slack_dn if upper else rows.slack_up).start + k] = INACTIVE
-                elif upper:
-                    side[rows.slack_up.start + k] = AT_LOWER
+                if side[k] == AT_LOWER and side[n + k] == AT_LOWER:     # biactive
+                    side[(n if upper else 0) + k] = INACTIVE
                 else:
-                    side[rows.slack_dn.start + k] = AT_LOWER
+                    side[(0 if upper else n) + k] = AT_LOWER
             elif block == 1:
-                j = rows.gap.start + k
+                j = 2 * n + k
                 side[j] = INACTIVE if side[j] != INACTIVE else AT_LOWER
             else:
-                j = rows.speed.start + k
+                j = 3 * n + k
                 if side[j] != INACTIVE:
                     side[j] = INACTIVE
                 else:
