@@ -134,6 +134,10 @@ class HumanQP:
     P: np.ndarray = field(init=False, repr=False)
     A: np.ndarray = field(init=False, repr=False)
     R: np.ndarray = field(init=False, repr=False)
+    # q's u-part is 2 sum_j w_j R_j' c_j over the squared features: one product with this
+    # stack [2 w_j R_j] (rows: feature j, step k) and c's squared rows flattened
+    _q_stack: np.ndarray = field(init=False, repr=False)
+    _e: np.ndarray = field(init=False, repr=False)       # residual_matrix(tau_H)
 
     def __post_init__(self) -> None:
         n = self.model.horizon
@@ -153,7 +157,10 @@ class HumanQP:
         a[rows.slack_dn, s] = eye
         a[rows.gap, u] = gd
         a[rows.speed, u] = gv
-        for name, value in (("P", p), ("A", a), ("R", r)):
+        sq = np.flatnonzero(SQUARED)
+        q_stack = np.concatenate([2.0 * w[j] * r[j] for j in sq])
+        for name, value in (("P", p), ("A", a), ("R", r), ("_q_stack", q_stack),
+                            ("_e", residual_matrix(self.params.tau_h_s))):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
 
@@ -179,7 +186,7 @@ class HumanQP:
         if free is None:
             free = self.free_response(x0, lead_speed)
         off = residual_offsets(lead_speed[1:], p.speed_limit_mps, p.standstill_gap_m)
-        return (free @ residual_matrix(p.tau_h_s).T + off).T
+        return (free @ self._e.T + off).T
 
     def vectors(self, x0: np.ndarray, lead_speed: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -190,9 +197,8 @@ class HumanQP:
         w = p.weights.as_array()
         free = self.free_response(x0, lead_speed)
         c = self.residual_constants(x0, lead_speed, free)
-        q = np.zeros(2 * n)
-        for j in np.flatnonzero(SQUARED):
-            q[rows.z_u] += 2.0 * w[j] * self.R[j].T @ c[j]
+        q = np.empty(2 * n)
+        q[rows.z_u] = self._q_stack.T @ c[SQUARED].ravel()
         q[rows.z_s] = w[ABS_FEATURE]
         lo = np.empty(rows.count)
         hi = np.full(rows.count, np.inf)
