@@ -300,6 +300,7 @@ class BestResponsePieces:
         self._pinv_e = scipy.linalg.cho_solve(self._puu_cho, self._e_all.T)
         self._k_all = self._e_all @ self._pinv_e
         self._x_free_u = -scipy.linalg.cho_solve(self._puu_cho, self._jq_u)
+        self._ex_free_u = self._e_all @ self._x_free_u
         # the region's inactive rows in u: E_all X + J_all, and at u = 0 E_all x0 + c_sign *
         # at.lo[c_rows] (r_rd = R3 x + c3, d_H - d_s = Gd x - lo_gap, v_H = Gv x - lo_v + 0)
         self._j_all = np.vstack([self._jc3_u, -self._jgap_u, -self._jvlo_u])
@@ -387,7 +388,7 @@ class BestResponsePieces:
         idx = np.concatenate([np.flatnonzero(bi), n + np.flatnonzero(gap),
                               2 * n + np.flatnonzero(v_act)])
         m = idx.size
-        s_mat = self._k_all[idx][:, idx]
+        s_mat = self._k_all[np.ix_(idx, idx)]
         if independent is False and m > 1 and v_act.any() and (gap.any() or bi.any()):
             # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
             # r_rd = 0 by both); keep a linearly independent subset of the active rows (a
@@ -415,7 +416,7 @@ class BestResponsePieces:
             e_idx = self._e_all[idx]
             pinv_idx = self._pinv_e[:, idx]
             # E X = Bu with X = X_free - Puu^-1 E' M: S M = E X_free - Bu
-            mu_u, info = _potrs(chol, e_idx @ self._x_free_u - self._bu_all[idx], lower=False)
+            mu_u, info = _potrs(chol, self._ex_free_u[idx] - self._bu_all[idx], lower=False)
             if info != 0:
                 return None
             x_u = self._x_free_u - pinv_idx @ mu_u
