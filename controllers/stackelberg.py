@@ -25,11 +25,13 @@ affine inequalities in u):
 * The warm start a step hands the next is one record (``WarmStart``): the shifted pattern,
   whether it came from the walk (then the next step walks first), the applied plan, and the
   pattern of the egoistic plan's best response (DAQP's next starting working set).
-* Two starts: the warm one (shifted previous pattern) can settle in a worse local optimum
-  than the egoistic plan's piece (commute: up to 0.7% above nested SLSQP from the egoistic
-  plan). A cheap screen (``_egoistic_may_win``: the egoistic plan's cost, or its piece
-  optimum's cost where that optimum lies inside its region) decides whether the search also
-  runs from the egoistic plan; the cheaper certified plan is kept. The screen takes the
+* More starts: the warm one (shifted previous pattern) can settle in a worse local optimum.
+  At highway cruise a better one has the best response's kinks one to three steps later, so
+  every DELAYED_STEPS-th step ending on a kink also walks from the warm pattern delayed
+  (PATTERN_DELAYS, in turn). A screen (``_egoistic_may_win``, every SCREEN_STEPS steps: the
+  egoistic plan's cost, or its piece optimum's cost where that optimum lies inside its
+  region) decides whether the search also runs from the egoistic plan (always when the warm
+  search fails); the cheapest certified plan is kept. The screen takes the
   egoistic plan's best response from a walk piece whose region holds it (KKT-certified) or
   from DAQP without the exact polish (``HumanPlanner.screen``): only a screen.
 * Every plan is certified (``bilevel.Certifier``): the predicting piece's primal-dual pair is
@@ -89,6 +91,20 @@ MAX_PIECE_ITERATIONS = 30
 FIXED_POINT_ITERATIONS = 3
 CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the certified best response
 WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
+# Two more starts beside the warm one (``_plan``). At highway cruise the warm start (the last
+# pattern shifted one step) tracks a local optimum of the bilevel cost whose kinks (where the
+# human's headway error changes sign) drift toward the horizon's start, while better local
+# optima keep them one to three steps later; the egoistic screen is silent there (commute:
+# up to 1.4% above nested SLSQP). So every DELAYED_STEPS-th step whose warm search ended on a
+# kink also walks from the warm pattern delayed by one of PATTERN_DELAYS steps (in turn), and
+# the cheaper certified plan is kept; once a delayed start wins, the warm start follows it.
+# DELAYED_STEPS = 1 gains more (bench section 3: 94% of states within 0.1% of nested, against
+# 90% at 2) for about 25% more CPU per step. The egoistic start runs where the warm search
+# fails or, every SCREEN_STEPS steps, where its screen (``_egoistic_may_win``, about 0.85 ms a
+# step on the commute, fired on 10 of 5990 steps) says it may win.
+PATTERN_DELAYS = (2, 1, 3)
+DELAYED_STEPS = 2
+SCREEN_STEPS = 4
 _BLAS = ThreadpoolController()
 
 
@@ -136,6 +152,7 @@ class StackelbergController:
         self._screen_duals: np.ndarray | None = None     # ... its screened response's duals
         self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
         self.plans = 0              # plans since construction or reset()
+        self._step_count = 0        # steps since construction or reset() (the starts' cadence)
         self.cert = Certifier(self.human, self.pieces, self.model)
         # certified best responses: by the KKT check of a prediction, or by a re-solve
         self.certificates = self.cert.counts
@@ -149,6 +166,7 @@ class StackelbergController:
         self._step_pieces = []
         self.rejected_walks = 0
         self.plans = 0
+        self._step_count = 0
         self.cert.reset()
         self._qp.reset()
         self.human.reset()
@@ -339,6 +357,14 @@ class StackelbergController:
         ru = region.R @ res.x
         return bool(np.all(ru >= region.lo - 1e-9) and np.all(ru <= region.hi + 1e-9))
 
+    def _delayed(self, pattern: Pattern, d: int) -> Pattern:
+        """``pattern`` d steps later: each block of N rows moved toward the horizon's end, its
+        first row repeated (the inverse direction of ``Pattern.shifted``)."""
+        n = self.model.horizon
+        blocks = pattern.side.reshape(4, n)
+        side = np.concatenate([blocks[:, :1].repeat(d, axis=1), blocks[:, :n - d]], axis=1)
+        return Pattern(side.reshape(-1), pattern.rows)
+
     def _search(self, start: Pattern | None, on_kink: bool, av: AVInstant, hum: HumanInstant
                 ) -> tuple[Candidate | None, int]:
         """Steps 1-2 of ``plan`` from one start: the pattern ``start`` (walk first when
@@ -395,9 +421,9 @@ class StackelbergController:
         2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
            from the pattern of the best certified iterate, which lies in its own piece by
            construction, so the walk can only lower the bilevel cost.
-        Steps 1-2 run from two starts when there is a warm start, the shifted previous
-        pattern and the egoistic plan's best response, and the cheaper certified plan is
-        kept (``_search``).
+        Steps 1-2 run from the warm start (the shifted previous pattern) and, where due, from
+        that pattern delayed and from the egoistic plan's best response (module docstring,
+        ``DELAYED_STEPS``, ``SCREEN_STEPS``); the cheapest certified plan is kept.
         3. Fallbacks: previous plan shifted, then the egoistic plan.
 
         Raises ValueError unless av_state and human_state have shape (3,) and pv_speed (N,),
@@ -460,7 +486,18 @@ class StackelbergController:
                 return egoistic
         warm = self._warm
         cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
-        if warm.pattern is not None and (cand is None or self._egoistic_may_win(av, hum, cand)):
+        step = self._step_count
+        self._step_count += 1
+        if (warm.pattern is not None and cand is not None and cand.on_kink
+                and step % DELAYED_STEPS == 0):
+            # the warm pattern delayed: the better optima at cruise (PATTERN_DELAYS)
+            delay = PATTERN_DELAYS[(step // DELAYED_STEPS) % len(PATTERN_DELAYS)]
+            alt, it_d = self._walk(self._delayed(warm.pattern, delay), av, hum)
+            iterations += it_d
+            if alt is not None and self._cand_cost(av, alt) < self._cand_cost(av, cand):
+                cand = alt
+        if warm.pattern is not None and (cand is None or (
+                step % SCREEN_STEPS == 0 and self._egoistic_may_win(av, hum, cand))):
             # two starts, the better kept: the warm start (shifted previous pattern) can end in
             # a worse local optimum than the egoistic plan's piece (measured on the commute:
             # up to 0.7% above a nested SLSQP from the egoistic plan)

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, HumanPlanner, StackelbergController, qp
+from socialav.controllers.bilevel import WarmStart
 from socialav.controllers.piece_qp import SOLVERS, PieceCost
+from socialav.controllers.pieces import Pattern
 
 N = 30
 VMAX = 30.0
@@ -200,3 +202,45 @@ def test_rejected_walks_are_on_the_plan_and_reset_clears_the_counters() -> None:
     assert ctrl.plans == 10
     ctrl.reset()
     assert ctrl.rejected_walks == 0 and ctrl.plans == 0
+
+
+def _pattern(ctrl: StackelbergController, text: str) -> Pattern:
+    """A pattern from one character per row of HumanRows ("." inactive, "L" at the lower
+    bound, "U" at the upper one)."""
+    return Pattern(np.array([{".": 0, "L": -1, "U": 1}[c] for c in text]), ctrl.pieces.rows)
+
+
+# Two steps of the pi/4 commute (bench/controller.py section 3, steps 4156 and 4645) at highway
+# cruise with the warm start the closed loop handed them: AV state, human state, PV preview,
+# and the warm pattern (slack_up | slack_dn rows; gap and speed rows inactive). From these warm
+# starts the warm walk alone ended 0.28% and 1.39% above nested SLSQP, the egoistic screen
+# silent: a better local optimum has the human's headway-error kinks two steps later. The
+# reference is nested SLSQP from the egoistic plan (``nested_polish``: 7 s and 1 s).
+CRUISE_STATES: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] = [
+    (np.array([40.29794, 29.49859, 0.000798]), np.array([34.49663, 29.49663, 0.001933]),
+     np.full(N, 29.5), "L" * 20 + "." * 4 + "L" * 6 + "L" * 25 + "." * 5),
+    (np.array([38.869313, 27.788288, -1.136276]), np.array([33.632951, 28.490868, -0.861867]),
+     np.array([26.533835, 26.347363, 26.15579, 25.959307, 25.758123, 25.552457, 25.34254,
+               25.128615, 24.910936, 24.689768, 24.465383, 24.238064, 24.008102, 23.775792,
+               23.54144, 23.305353, 23.067847, 22.829237, 22.589846, 22.349996, 22.110011,
+               21.870215, 21.630931, 21.392484, 21.155192, 20.919373, 20.685339, 20.4534,
+               20.223858, 19.997008]),
+     "." * 23 + "L" * 7 + "L" * 24 + "." * 6),
+]
+
+
+@pytest.mark.parametrize("case", range(len(CRUISE_STATES)))
+def test_a_cruise_warm_start_does_not_keep_a_worse_local_optimum(case: int) -> None:
+    """From the warm start the commute loop handed these cruise steps, the plan is within 0.1%
+    of nested SLSQP started from the egoistic plan (the bench's target)."""
+    av_x0, h_x0, pv, slacks = CRUISE_STATES[case]
+    ctrl = make()
+    human = HumanPlanner(ctrl.human_params)
+    u_ego, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
+    _, c_ref, _ = nested_polish(ctrl, human, av_x0, h_x0, pv, u_ego)
+    ctrl._warm = WarmStart(pattern=_pattern(ctrl, slacks + "." * (2 * N)), on_kink=True)
+    plan = ctrl.plan(av_x0, h_x0, pv)
+    assert plan.status == "solved" and plan.br_error <= 1e-5
+    ours = ctrl.bilevel_cost(av_x0, pv, plan.u_av, human.plan(
+        h_x0, ctrl.model.predict(av_x0, plan.u_av, pv)[:, 1]).states[1:, 1])
+    assert ours <= c_ref + 1e-3 * max(abs(c_ref), 1.0), (ours, c_ref)
