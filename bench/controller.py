@@ -12,7 +12,8 @@ Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--b
    re-solves of the human's QP);
 2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, KKT check of a
    prediction, re-solve of the human's QP, the egoistic screen's unpolished DAQP solve,
-   rest), the KKT check against the re-solve it replaces on the same plans (time and
+   rest; "piece maps" includes building a piece's pattern-only part when the cache misses,
+   whose hit share is printed), the KKT check against the re-solve it replaces on the same plans (time and
    agreement), and the re-solve's DAQP warm start (the predicting piece's working set)
    against a cold start on the same calls;
 3. optimality on ``--baseline`` states of the pi/4 commute trace: the bilevel cost (eq. 7,
@@ -165,14 +166,17 @@ def breakdown(profiles: dict[str, np.ndarray]) -> None:
     print("== 2. where a DAQP step's CPU time goes (phi = pi/4)")
     for name, pv in profiles.items():
         timer = Timer()
-        tr, _, cpu = run(pv, PHI, "daqp", timer)
+        tr, ctrl, cpu = run(pv, PHI, "daqp", timer)
         total = cpu.sum()
         parts = ", ".join(
             f"{k} {timer.cpu[k] / tr.n_steps * 1e3:.3f} ms/step ({timer.calls[k] / tr.n_steps:.2f}"
             f" calls, {timer.cpu[k] / timer.calls[k] * 1e6:.0f} us each)" for k in timer.cpu)
         rest = total - sum(timer.cpu.values())
+        forms = ctrl.pieces.form_counts
         print(f"{name}: total {total / tr.n_steps * 1e3:.3f} ms/step: {parts}, rest "
-              f"{rest / tr.n_steps * 1e3:.3f} ms/step")
+              f"{rest / tr.n_steps * 1e3:.3f} ms/step; piece forms from the cache "
+              f"{forms['hit'] / max(forms['hit'] + forms['miss'], 1):.0%} "
+              f"({forms['miss'] / tr.n_steps:.2f} built per step)")
     for name, pv in profiles.items():
         certificate_check(name, pv)
 

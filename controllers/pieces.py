@@ -312,6 +312,7 @@ class BestResponsePieces:
                                        np.arange(rows.speed.start, rows.speed.stop)])
         self._c_sign = np.concatenate([np.ones(n), -np.ones(n), np.zeros(n)])
         self._forms: OrderedDict[bytes, PieceForm | None] = OrderedDict()
+        self.form_counts = {"hit": 0, "miss": 0}      # the cache's use (a diagnostic)
         self._last_instant: tuple[HumanInstant, _InstantTerms] | None = None
 
     def _puu_solve(self, b: np.ndarray) -> np.ndarray:
@@ -368,7 +369,9 @@ class BestResponsePieces:
         cache = self._forms
         if key in cache:
             cache.move_to_end(key)
+            self.form_counts["hit"] += 1
             return cache[key]
+        self.form_counts["miss"] += 1
         form = self._build_form(pattern)
         cache[key] = form
         if len(cache) > FORM_CACHE:
