@@ -13,9 +13,9 @@ Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--b
 2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, KKT check of a
    prediction, re-solve of the human's QP, the egoistic screen's unpolished DAQP solve,
    rest; "piece maps" includes building a piece's pattern-only part when the cache misses,
-   whose hit share is printed), the KKT check against the re-solve it replaces on the same plans (time and
-   agreement), and the re-solve's DAQP warm start (the predicting piece's working set)
-   against a cold start on the same calls;
+   whose hit share is printed), the KKT check against the re-solve it replaces on the same
+   plans (time and agreement), and the re-solve's DAQP warm start (the predicting piece's
+   working set) against a cold start on the same calls;
 3. optimality on ``--baseline`` states of the pi/4 commute trace: the bilevel cost (eq. 7,
    exact best response) of our in-loop plan against nested SLSQP (Sadigh et al. 2016: SLSQP on
    u_AV, the human re-solved in every evaluation) started from the egoistic plan and from our

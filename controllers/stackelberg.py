@@ -27,13 +27,15 @@ affine inequalities in u):
   pattern of the egoistic plan's best response (DAQP's next starting working set).
 * More starts: the warm one (shifted previous pattern) can settle in a worse local optimum.
   At highway cruise a better one has the best response's kinks one to three steps later, so
-  every DELAYED_STEPS-th step ending on a kink also walks from the warm pattern delayed
-  (PATTERN_DELAYS, in turn). A screen (``_egoistic_may_win``, every SCREEN_STEPS steps: the
-  egoistic plan's cost, or its piece optimum's cost where that optimum lies inside its
-  region) decides whether the search also runs from the egoistic plan (always when the warm
-  search fails); the cheapest certified plan is kept. The screen takes the
-  egoistic plan's best response from a walk piece whose region holds it (KKT-certified) or
-  from DAQP without the exact polish (``HumanPlanner.screen``): only a screen.
+  a step ending on a kink also walks from the warm pattern delayed (PATTERN_DELAYS) every
+  DELAYED_STEPS-th step and on every step after a delayed start won; the delay that won is
+  tried again, after a loss the next one in turn. A screen (``_egoistic_may_win``, every
+  SCREEN_STEPS steps: the egoistic plan's cost, or its piece optimum's cost where that
+  optimum lies inside its region) decides whether the search also runs from the egoistic
+  plan (always when the warm search fails); the cheapest certified plan is kept. The screen
+  takes the egoistic plan's best response from a walk piece whose region holds it
+  (KKT-certified) or from DAQP without the exact polish (``HumanPlanner.screen``): only a
+  screen.
 * Every plan is certified (``bilevel.Certifier``): the predicting piece's primal-dual pair is
   checked against the KKT conditions of the human's full QP (real matrices and vectors:
   stationarity, primal feasibility of all rows, dual sign, complementarity), which certifies
@@ -95,13 +97,22 @@ WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more i
 # pattern shifted one step) tracks a local optimum of the bilevel cost whose kinks (where the
 # human's headway error changes sign) drift toward the horizon's start, while better local
 # optima keep them one to three steps later; the egoistic screen is silent there (commute:
-# up to 1.4% above nested SLSQP). So every DELAYED_STEPS-th step whose warm search ended on a
-# kink also walks from the warm pattern delayed by one of PATTERN_DELAYS steps (in turn), and
-# the cheaper certified plan is kept; once a delayed start wins, the warm start follows it.
-# DELAYED_STEPS = 1 gains more (bench section 3: 94% of states within 0.1% of nested, against
-# 90% at 2) for about 25% more CPU per step. The egoistic start runs where the warm search
-# fails or, every SCREEN_STEPS steps, where its screen (``_egoistic_may_win``, about 0.85 ms a
-# step on the commute, fired on 10 of 5990 steps) says it may win.
+# up to 1.4% above nested SLSQP). So a step whose warm search ended on a kink also walks from
+# the warm pattern delayed by one of PATTERN_DELAYS steps, every DELAYED_STEPS-th step and on
+# every step after a delayed start won (at cruise a delayed start wins on most steps: the
+# winner, shifted, walks back to the worse optimum); the delay that won is tried again, after
+# a loss the next one in turn; the cheaper certified plan is kept. Measured on the pi/4
+# commute (bench section 3 on 49 states; CPU per plan, one BLAS thread, same session):
+#   delays cycled, every 2nd step:   90% within 0.1% of nested, max +0.86%; CPU median
+#                                    2.39 ms, p99 9.7 ms, mean 2.89 ms, 6.32 piece QPs/step
+#   cycled, every step:              94%, max +0.59% (earlier session); median 3.06 ms, p99
+#                                    10.8 ms, mean 3.56 ms, 7.94 QPs/step
+#   delay 2 only, every step:        90%, max +0.53%; median 2.76 ms, mean 3.43 ms, 7.84 QPs
+#   this setting (winner kept, every 96% (two states above 0.1%: +0.25%, +0.41%); median
+#   2nd step and after a win):       2.46 ms, p99 8.9 ms, mean 2.88 ms, 6.95 QPs/step
+#   the same every 3rd / 4th step:   more misses (cheap oracle) and no less CPU
+# The egoistic start runs where the warm search fails or, every SCREEN_STEPS steps, where its
+# screen (``_egoistic_may_win``, about 0.85 ms a step on the commute) says it may win.
 PATTERN_DELAYS = (2, 1, 3)
 DELAYED_STEPS = 2
 SCREEN_STEPS = 4
@@ -153,6 +164,8 @@ class StackelbergController:
         self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
         self.plans = 0              # plans since construction or reset()
         self._step_count = 0        # steps since construction or reset() (the starts' cadence)
+        self._delay_index = 0       # the delay (PATTERN_DELAYS) the delayed start tries next
+        self._delay_won = False     # the last step's delayed start won (then it runs again)
         self.cert = Certifier(self.human, self.pieces, self.model)
         # certified best responses: by the KKT check of a prediction, or by a re-solve
         self.certificates = self.cert.counts
@@ -167,6 +180,8 @@ class StackelbergController:
         self.rejected_walks = 0
         self.plans = 0
         self._step_count = 0
+        self._delay_index = 0
+        self._delay_won = False
         self.cert.reset()
         self._qp.reset()
         self.human.reset()
@@ -488,14 +503,19 @@ class StackelbergController:
         cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
         step = self._step_count
         self._step_count += 1
-        if (warm.pattern is not None and cand is not None and cand.on_kink
-                and step % DELAYED_STEPS == 0):
-            # the warm pattern delayed: the better optima at cruise (PATTERN_DELAYS)
-            delay = PATTERN_DELAYS[(step // DELAYED_STEPS) % len(PATTERN_DELAYS)]
+        due = step % DELAYED_STEPS == 0 or self._delay_won
+        self._delay_won = False
+        if warm.pattern is not None and cand is not None and cand.on_kink and due:
+            # the warm pattern delayed: the better optima at cruise (PATTERN_DELAYS); the delay
+            # that won last is tried again, after a loss the next one in turn
+            delay = PATTERN_DELAYS[self._delay_index]
             alt, it_d = self._walk(self._delayed(warm.pattern, delay), av, hum)
             iterations += it_d
             if alt is not None and self._cand_cost(av, alt) < self._cand_cost(av, cand):
                 cand = alt
+                self._delay_won = True
+            else:
+                self._delay_index = (self._delay_index + 1) % len(PATTERN_DELAYS)
         if warm.pattern is not None and (cand is None or (
                 step % SCREEN_STEPS == 0 and self._egoistic_may_win(av, hum, cand))):
             # two starts, the better kept: the warm start (shifted previous pattern) can end in

@@ -244,3 +244,24 @@ def test_a_cruise_warm_start_does_not_keep_a_worse_local_optimum(case: int) -> N
     ours = ctrl.bilevel_cost(av_x0, pv, plan.u_av, human.plan(
         h_x0, ctrl.model.predict(av_x0, plan.u_av, pv)[:, 1]).states[1:, 1])
     assert ours <= c_ref + 1e-3 * max(abs(c_ref), 1.0), (ours, c_ref)
+
+
+def test_a_delayed_start_that_won_runs_again_with_the_same_delay() -> None:
+    """The delayed start's cadence: on the cruise state above, the first step's delayed start
+    (delay PATTERN_DELAYS[0], due on step 0) wins, so the next step, although off the
+    DELAYED_STEPS cadence, tries the same delay again."""
+    av_x0, h_x0, pv, slacks = CRUISE_STATES[0]
+    ctrl = make()
+    delays: list[int] = []
+    delayed = ctrl._delayed
+
+    def spy(pattern: Pattern, d: int) -> Pattern:
+        delays.append(d)
+        return delayed(pattern, d)
+
+    ctrl._delayed = spy  # type: ignore[method-assign]
+    warm = WarmStart(pattern=_pattern(ctrl, slacks + "." * (2 * N)), on_kink=True)
+    for _ in range(2):
+        ctrl._warm = warm
+        assert ctrl.plan(av_x0, h_x0, pv).status == "solved"
+    assert delays == [2, 2], delays
