@@ -130,14 +130,18 @@ class DaqpPieceQP:
         # the step: the steps' walks repeat). Measured against a cold start on 600 commute
         # piece QPs: 53-71 us instead of 103-179 us with the right set (1 iteration instead
         # of 42-75); on the commute 81% of the AV-bounds-only QPs had the same active set as
-        # one step before. Tried and dropped: the last QP's active set (a walk's successive
-        # pieces differ in 15 of about 19 active rows), and solving the equality QP on a
-        # guessed set with a KKT check in numpy (63-69 us: no faster than DAQP warm).
+        # one step before. Tried and dropped (issue 12 note): the last QP's active set (a
+        # walk's successive pieces differ in 15 of about 19 active rows) or the rows at their
+        # bound at its optimum; the equality QP on a guessed set with a KKT check, in numpy
+        # (63-69 us) or compiled with numba (41 us, right on 21-42% of the QPs: slower
+        # overall); leaving out rows that cannot bind in the input box (DAQP cold 123 -> 85
+        # us, but 116 -> 134 us a call with the warm start and the test's own cost).
         m = r.shape[0]
-        if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
-            return _empty(cost.q.shape[0], lo.shape[0] + m)
         if lo is not self._step_lo:          # a new control step (AVInstant's bounds)
             self._step_lo, self._prev, self._cur = lo, self._cur, []
+        if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
+            self._cur.append(np.zeros(0, dtype=np.int8))
+            return _empty(cost.q.shape[0], lo.shape[0] + m)
         i = len(self._cur)
         guess = self._prev[i] if i < len(self._prev) and self._prev[i].shape[0] == \
             lo.shape[0] + m else None
