@@ -5,37 +5,9 @@ last step's working set changes the path, not the piece QP's optimum."""
 from __future__ import annotations
 
 import numpy as np
-from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, StackelbergController, qp
-from socialav.controllers.pieces import AT_LOWER, INACTIVE, HumanInstant, Pattern
-
-N = 30
-VMAX = 30.0
-
-
-def states(rng: np.random.Generator, count: int
-           ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Random car-following states: AV state, human state, PV preview."""
-    out = []
-    for _ in range(count):
-        v = rng.uniform(2.0, 25.0)
-        h_v = max(v + rng.uniform(-2.0, 2.0), 0.0)
-        out.append((np.array([rng.uniform(8.0, 40.0), v, rng.uniform(-1.0, 1.0)]),
-                    np.array([5.0 + rng.uniform(0.0, 1.5) * h_v, h_v, 0.0]),
-                    np.clip(v + rng.uniform(-3.0, 3.0) + np.cumsum(rng.uniform(-0.4, 0.4, N)),
-                            0.0, VMAX)))
-    return out
-
-
-def human_instant(ctrl: StackelbergController, av_x0: np.ndarray, h_x0: np.ndarray,
-                  pv: np.ndarray) -> HumanInstant:
-    """The human's data with its lead at u = 0, as the controller builds it."""
-    free_v = ctrl.avqp.free_response(av_x0, pv)[:, 1]
-    return ctrl.pieces.instant(h_x0, np.concatenate([[av_x0[1]], free_v]))
-
-
-def make() -> StackelbergController:
-    return StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0,
-                                 speed_limit=VMAX)
+from socialav.controllers import qp
+from socialav.controllers.pieces import AT_LOWER, INACTIVE, Pattern
+from test_certificate import human_instant, make, states  # the same controller and states
 
 
 def test_a_cached_piece_form_gives_the_maps_of_a_fresh_computation() -> None:
