@@ -123,6 +123,10 @@ class DaqpPieceQP:
         self._step_lo: np.ndarray | None = None
         self._prev: list[np.ndarray] = []
         self._cur: list[np.ndarray] = []
+        # [G; R] for a full region (3N rows), G written once; the step's AV bounds made finite
+        self._a_full = np.vstack([g, np.zeros((3 * horizon, horizon))])
+        self._g = np.array(g, dtype=float, order="C")      # writable (DAQP needs that)
+        self._av_lo = self._av_hi = np.zeros(0)
 
     def solve(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray, r: np.ndarray,
               r_lo: np.ndarray, r_hi: np.ndarray) -> qp.QPResult:
@@ -139,16 +143,26 @@ class DaqpPieceQP:
         m = r.shape[0]
         if lo is not self._step_lo:          # a new control step (AVInstant's bounds)
             self._step_lo, self._prev, self._cur = lo, self._cur, []
+            self._av_lo, self._av_hi = np.maximum(lo, -qp.DAQP_INF), np.minimum(hi, qp.DAQP_INF)
         if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
             self._cur.append(np.zeros(0, dtype=np.int8))
             return _empty(cost.q.shape[0], lo.shape[0] + m)
         i = len(self._cur)
-        guess = self._prev[i] if i < len(self._prev) and self._prev[i].shape[0] == \
-            lo.shape[0] + m else None
-        a = np.vstack([self.g, r]) if m else self.g
-        res = qp.solve_dense(cost.h, cost.q, a, np.concatenate([lo, r_lo]),
-                             np.concatenate([hi, r_hi]), n_simple=self.n,
-                             primal_tol=PRIMAL_TOL, active=guess)
+        n_all = lo.shape[0] + m
+        guess = self._prev[i] if i < len(self._prev) and self._prev[i].shape[0] == n_all \
+            else None
+        if m == self._a_full.shape[0] - self.g.shape[0]:
+            a = self._a_full
+            a[self.g.shape[0]:] = r
+        else:
+            a = np.vstack([self.g, r]) if m else self._g
+        h = cost.h if cost.h.flags.writeable else cost.h.copy()   # DAQP wants writable
+        res = qp.daqp_solve(
+            h, np.ascontiguousarray(cost.q, dtype=float), a,
+            np.concatenate([self._av_lo, np.maximum(r_lo, -qp.DAQP_INF)]),
+            np.concatenate([self._av_hi, np.minimum(r_hi, qp.DAQP_INF)]),
+            np.zeros(n_all, dtype=np.int32) if guess is None else qp.daqp_sense(guess),
+            PRIMAL_TOL)
         self._cur.append(side_of(res.y) if res.ok else np.zeros(0, dtype=np.int8))
         return res
 

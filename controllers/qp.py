@@ -165,25 +165,37 @@ def solve_dense(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi:
     ``active`` (int over [simple bounds; rows]: -1 lower, +1 upper, 0 free) is DAQP's starting
     working set (a warm start: it changes the path, not the optimum DAQP certifies).
     """
-    import daqp
-
-    lo_ = np.where(np.isfinite(lo), lo, -DAQP_INF)
-    hi_ = np.where(np.isfinite(hi), hi, DAQP_INF)
+    lo_ = np.maximum(lo, -DAQP_INF)      # DAQP uses finite bounds (+-DAQP_INF for none)
+    hi_ = np.minimum(hi, DAQP_INF)
     sense = np.zeros(lo_.shape[0], dtype=np.int32)
     if soft_rows is not None:
         sense[n_simple:][soft_rows] = SENSE_SOFT
     if active is not None:
-        sense[active < 0] |= SENSE_ACTIVE | SENSE_LOWER
-        sense[active > 0] |= SENSE_ACTIVE
+        sense |= daqp_sense(active)
     # DAQP wants C-contiguous, writable buffers; np.require copies only when needed
     req: list[Literal["C", "W"]] = ["C", "W"]
-    x, _, flag, info = daqp.solve(
-        np.require(h, float, req), np.require(f, float, req), np.require(a, float, req),
-        hi_, lo_, sense, eps_prox=0.0, primal_tol=primal_tol)
+    return daqp_solve(np.require(h, float, req), np.require(f, float, req),
+                      np.require(a, float, req), lo_, hi_, sense, primal_tol)
+
+
+def daqp_sense(active: np.ndarray) -> np.ndarray:
+    """DAQP's sense flags of a starting working set (int over the constraints: -1 at the
+    lower bound, +1 at the upper, 0 free)."""
+    return np.where(active < 0, SENSE_ACTIVE | SENSE_LOWER,
+                    np.where(active > 0, SENSE_ACTIVE, 0)).astype(np.int32)
+
+
+def daqp_solve(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+               sense: np.ndarray, primal_tol: float) -> QPResult:
+    """``solve_dense`` on prepared data: C-contiguous float arrays, bounds finite (+-DAQP_INF
+    for none), ``sense`` DAQP's int32 flags. DAQP neither changes nor keeps the arrays."""
+    import daqp
+
+    x, _, flag, info = daqp.solve(h, f, a, hi, lo, sense, eps_prox=0.0, primal_tol=primal_tol)
     # exitflag 2 is DAQP's "soft optimal": optimal only with some soft rows violated, so it is
     # not "solved" (a caller that asked for soft rows accepts SOFT_OPTIMAL explicitly)
     status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
-    return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
+    return QPResult(x=np.asarray(x, dtype=float), y=np.asarray(info["lam"], dtype=float),
                     status=status, iterations=int(info["iterations"]), polished=False)
 
 
