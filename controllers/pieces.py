@@ -166,11 +166,19 @@ class BestResponsePieces:
         self._j_all = np.vstack([self._jc3_u, -self._jgap_u, -self._jvlo_u])
         if not np.array_equal(self._jvlo_u, self._jvhi_u):
             raise ValueError("the speed rows' two bounds must move alike with the lead")
-        self._bu_all = -self._j_all          # the rows' right-hand sides in u
+        # the rows' right-hand sides in u are Bu = -J_all; S M = E X_free - Bu on each piece
+        self._rhs_u = self._ex_free_u + self._j_all
         self._c_rows = np.concatenate([np.arange(rows.slack_up.start, rows.slack_up.stop),
                                        np.arange(rows.gap.start, rows.gap.stop),
                                        np.arange(rows.speed.start, rows.speed.stop)])
         self._c_sign = np.concatenate([np.ones(n), -np.ones(n), np.zeros(n)])
+        # region bound templates (``_build_form``): inactive rows with no slack row at its
+        # lower end (r_rd <= 0), d_H >= d_s, speed offsets 0; eliminated rows by kind
+        inf = np.inf
+        self._lo_inactive = np.concatenate([np.full(n, -inf), np.zeros(2 * n)])
+        self._hi_inactive = np.concatenate([np.zeros(n), np.full(n, inf), np.zeros(n)])
+        self._elim_lo = np.array([-self._w_rd, -inf, -inf, 0.0])
+        self._elim_hi = np.array([self._w_rd, 0.0, 0.0, inf])
         self._forms: OrderedDict[bytes, PieceForm | None] = OrderedDict()
         self.form_counts = {"hit": 0, "miss": 0}      # the cache's use (a diagnostic)
         self._last_instant: tuple[HumanInstant, _InstantTerms] | None = None
@@ -243,15 +251,17 @@ class BestResponsePieces:
         independent (the LICQ repair's own second call)."""
         rows = self.rows
         n = rows.horizon
-        bi = pattern.biactive
-        sigma = np.where(bi, 0.0, np.where(pattern.slack_up, 1.0, -1.0))
-        gap = pattern.gap_active
-        vs = pattern.speed_side
+        side = pattern.side
+        up = side[rows.slack_up] == AT_LOWER
+        bi = up & (side[rows.slack_dn] == AT_LOWER)
+        sigma = np.where(up, 1.0, -1.0)
+        sigma[bi] = 0.0
+        gap = side[rows.gap] == AT_LOWER
+        vs = side[rows.speed]
         v_act = vs != INACTIVE
-        idx = np.concatenate([np.flatnonzero(bi), n + np.flatnonzero(gap),
-                              2 * n + np.flatnonzero(v_act)])
+        idx = np.flatnonzero(np.concatenate([bi, gap, v_act]))     # rows of E_all, in order
         m = idx.size
-        s_mat = self._k_all[np.ix_(idx, idx)]
+        s_mat = self._k_all[idx][:, idx]
         if independent is False and m > 1 and v_act.any() and (gap.any() or bi.any()):
             # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
             # r_rd = 0 by both); keep a linearly independent subset of the active rows (a
@@ -268,10 +278,10 @@ class BestResponsePieces:
         sigma_term = self._w_rd * (self._pinv_e[:, :n] @ sigma)
         # the rows' right-hand sides in the instant's b0_all (4N: -c3, the gap's lower bound,
         # the speed's lower and upper bounds): which entry each eliminated row takes
-        k = idx % n
         block = idx // n
-        at_upper = vs[k] == AT_UPPER
-        b_sel = np.where(block < 2, idx, np.where(at_upper, 3 * n + k, 2 * n + k))
+        # the eliminated rows' kinds: |.|, gap, speed at its lower / upper bound (0-3)
+        kind = np.minimum(block, 2) + ((block == 2) & (vs[idx % n] == AT_UPPER))
+        b_sel = idx + n * (kind == 3)
         if m:
             chol, info = _potrf(s_mat, lower=False, overwrite_a=True, clean=True)
             if info != 0:
@@ -279,7 +289,7 @@ class BestResponsePieces:
             e_idx = self._e_all[idx]
             pinv_idx = self._pinv_e[:, idx]
             # E X = Bu with X = X_free - Puu^-1 E' M: S M = E X_free - Bu
-            mu_u, info = _potrs(chol, self._ex_free_u[idx] - self._bu_all[idx], lower=False)
+            mu_u, info = _potrs(chol, self._rhs_u[idx], lower=False)
             if info != 0:
                 return None
             x_u = self._x_free_u - pinv_idx @ mu_u
@@ -287,7 +297,7 @@ class BestResponsePieces:
             chol, mu_u = np.zeros((0, 0)), np.zeros((0, n))
             e_idx, pinv_idx = np.zeros((0, n)), np.zeros((n, 0))
             x_u = self._x_free_u
-        if not (np.all(np.isfinite(x_u)) and np.all(np.isfinite(mu_u))):
+        if not np.isfinite(x_u.sum() + mu_u.sum()):     # a NaN or inf anywhere
             return None
         vh_u = self._gam_v_h @ x_u + self._lam_lu
         # the region's rows (``region``): inactive rows E_all X + J_all, eliminated rows M;
@@ -300,22 +310,25 @@ class BestResponsePieces:
         flat = norm < FLAT_ROW
         r[flat] = 0.0
         norm[flat] = 1.0
-        inf = np.inf
-        up1 = pattern.slack_up & ~bi
-        lo = np.concatenate([np.where(up1, 0.0, -inf), np.zeros(n), np.zeros(n)])
-        hi = np.concatenate([np.where(up1, inf, 0.0), np.full(n, inf), np.zeros(n)])
-        lo[idx] = np.where(block == 0, -self._w_rd,
-                           np.where((block == 2) & at_upper, 0.0, -inf))
-        hi[idx] = np.where(block == 0, self._w_rd,
-                           np.where((block == 2) & at_upper, inf, 0.0))
+        # bounds of the inactive rows (the |.| row's side by its active slack row: r_rd >= 0
+        # with s = r, else <= 0; d_H >= d_s; the speed rows' offsets come with the instant)
+        # and of the eliminated ones by kind (_ELIM_LO/_HI: |.|, gap, speed at lower/upper)
+        up1 = up & ~bi
+        lo = self._lo_inactive.copy()
+        hi = self._hi_inactive.copy()
+        lo[:n][up1] = 0.0
+        hi[:n][up1] = np.inf
+        lo[idx] = self._elim_lo[kind]
+        hi[idx] = self._elim_hi[kind]
         inactive = np.ones(3 * n, dtype=bool)
         inactive[idx] = False
         speed_rows = np.flatnonzero(inactive[2 * n:])     # inactive speed rows (k)
+        r /= norm[:, None]                     # unit rows
         for a in (x_u, mu_u, vh_u, r, norm, lo, hi):
             a.setflags(write=False)
         return PieceForm(pattern=pattern, idx=idx, chol=chol, X=x_u, M=mu_u, Vh=vh_u,
                          e_idx=e_idx, pinv_idx=pinv_idx,
-                         sigma_term=sigma_term, b_sel=b_sel, R=r / norm[:, None], norm=norm,
+                         sigma_term=sigma_term, b_sel=b_sel, R=r, norm=norm,
                          lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat))
 
     def _instant_terms(self, at: HumanInstant) -> _InstantTerms:
