@@ -224,7 +224,7 @@ class BestResponsePieces:
             x0 = x0 - form.pinv_idx @ mu0
         else:
             mu0 = np.zeros(0)
-        if not (np.all(np.isfinite(x0)) and np.all(np.isfinite(mu0))):
+        if not np.isfinite(x0.sum() + mu0.sum()):     # a NaN or inf anywhere
             return None
         vh0 = inst.vh_base + self._gam_v_h @ x0
         return PieceMaps(x0=x0, X=form.X, mu0=mu0, M=form.M, vh0=vh0, Vh=form.Vh,
@@ -427,4 +427,6 @@ class BestResponsePieces:
             holds &= (hi[f] >= -FLAT_TOL * (1.0 + np.abs(val0[f])))
             lo[f] = np.where(holds, -np.inf, 1.0)
             hi[f] = np.where(holds, np.inf, 0.0)
-        return Region(R=form.R, lo=lo / form.norm, hi=hi / form.norm, pattern=form.pattern)
+        lo /= form.norm
+        hi /= form.norm
+        return Region(R=form.R, lo=lo, hi=hi, pattern=form.pattern)
