@@ -89,12 +89,13 @@ MAX_SHIFTED_STEPS = 5
 
 @dataclass(frozen=True)
 class WarmStart:
-    """What one control step hands the next. ``pattern``: where the next step starts (already
-    shifted), None to start from the egoistic plan's best response. ``on_kink``: the last
-    solved step ended in the walk (its optimum on a kink of the best response), so the next
-    step walks instead of running the fixed point; a fallback step keeps it. ``previous_u``:
-    the last applied plan (the previous-shifted rung); ``shifted_steps``: how many steps in a
-    row it has already been shifted (the rung is used for at most ``MAX_SHIFTED_STEPS``).
+    """What one control step hands the next. ``pattern``: where the next step starts (the last
+    step's final pattern), None to start from the egoistic plan's best response.
+    ``on_kink``: the last solved step ended in the walk (its optimum on a kink of the best
+    response), so the next step walks instead of running the fixed point; a fallback step
+    keeps it. ``previous_u``: the last applied plan (the previous-shifted rung);
+    ``shifted_steps``: how many steps in a row it has already been shifted (the rung is used
+    for at most ``MAX_SHIFTED_STEPS``).
     ``egoistic``: the pattern of the egoistic plan's best response, shifted (DAQP's starting
     working set for the next step's egoistic best response)."""
 
@@ -123,8 +124,10 @@ class PieceSolution:
 @dataclass(frozen=True)
 class Candidate:
     """A plan whose human response a piece predicts, with its certificate (the independent
-    re-solve), and where the next step resumes: ``resume`` (before the shift) and whether that
-    is a walk (``on_kink``). ``best_iterate``: the plan is the fixed point's best iterate."""
+    re-solve), and where the next step resumes: ``resume`` and whether that is a walk
+    (``on_kink``). ``best_iterate``: the plan is the fixed point's best iterate.
+    ``converged``: False when the walk stopped at its cap of piece QPs with a descending
+    piece still to try (``resume``)."""
 
     u: np.ndarray
     predicted_u_human: np.ndarray
@@ -134,6 +137,7 @@ class Candidate:
     resume: Pattern
     on_kink: bool
     best_iterate: bool = False
+    converged: bool = True
 
     @property
     def fallback(self) -> str:

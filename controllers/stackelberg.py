@@ -22,20 +22,23 @@ affine inequalities in u):
   (relative), or at MAX_PIECE_ITERATIONS (a safeguard; the next step resumes from there).
 * At phi = 0 the bilevel cost is C_e alone: the plan is the egoistic QP's optimum and its
   certificate one re-solve of the human's QP for it (br_error 0 by construction).
-* The warm start a step hands the next is one record (``WarmStart``): the shifted pattern,
-  whether it came from the walk (then the next step walks first), the applied plan, and the
-  pattern of the egoistic plan's best response (DAQP's next starting working set).
-* More starts: the warm one (shifted previous pattern) can settle in a worse local optimum.
-  At highway cruise a better one has the best response's kinks one to three steps later, so
-  a step ending on a kink also walks from the warm pattern delayed (PATTERN_DELAYS) every
-  DELAYED_STEPS-th step and on every step after a delayed start won; the delay that won is
-  tried again, after a loss the next one in turn. A screen (``_egoistic_may_win``, every
-  SCREEN_STEPS steps: the egoistic plan's cost, or its piece optimum's cost where that
-  optimum lies inside its region) decides whether the search also runs from the egoistic
-  plan (always when the warm search fails); the cheapest certified plan is kept. The screen
-  takes the egoistic plan's best response from a walk piece whose region holds it
-  (KKT-certified) or from DAQP without the exact polish (``HumanPlanner.screen``): only a
-  screen.
+* The warm start a step hands the next is one record (``WarmStart``): the final pattern as
+  it ended, whether it came from the walk (then the next step walks first), the applied plan,
+  and the pattern of the egoistic plan's best response (DAQP's next starting working set).
+* Starts: the next step walks first from the last final pattern as it is (its kinks, where
+  the human's headway error changes sign, at the same places in the horizon: right at
+  cruise, where the optimum's kinks stay put). While speeds change (the PV's preview not
+  flat, or the AV accelerating) the kinks belong to times instead, so a step that ended on a
+  kink also walks from that pattern shifted one step; and every PROBE_STEPS-th step, and on
+  the step after a probe won, from the pattern delayed by one of PROBE_DELAYS (the better
+  optima at cruise keep the kinks a few steps later; after a loss the next delay in turn).
+  These second walks stop after ALT_MAX_QPS piece QPs unless they are already cheaper, then
+  run to convergence. A screen (``_egoistic_may_win``, every SCREEN_STEPS steps: the egoistic
+  plan's cost, or its piece optimum's cost where that optimum lies inside its region)
+  decides whether the search also runs from the egoistic plan (always when the warm search
+  fails); the cheapest certified plan is kept. The screen takes the egoistic plan's best
+  response from a walk piece whose region holds it (KKT-certified) or from DAQP without the
+  exact polish (``HumanPlanner.screen``): only a screen.
 * Every plan is certified (``bilevel.Certifier``): the predicting piece's primal-dual pair is
   checked against the KKT conditions of the human's full QP (real matrices and vectors:
   stationarity, primal feasibility of all rows, dual sign, complementarity), which certifies
@@ -93,28 +96,25 @@ MAX_PIECE_ITERATIONS = 30
 FIXED_POINT_ITERATIONS = 3
 CONVERGED_TOL = 1e-7    # m/s^2: piece prediction vs the certified best response
 WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more is rejected
-# Two more starts beside the warm one (``_plan``). At highway cruise the warm start (the last
-# pattern shifted one step) tracks a local optimum of the bilevel cost whose kinks (where the
-# human's headway error changes sign) drift toward the horizon's start, while better local
-# optima keep them one to three steps later; the egoistic screen is silent there (commute:
-# up to 1.4% above nested SLSQP). So a step whose warm search ended on a kink also walks from
-# the warm pattern delayed by one of PATTERN_DELAYS steps, every DELAYED_STEPS-th step and on
-# every step after a delayed start won (at cruise a delayed start wins on most steps: the
-# winner, shifted, walks back to the worse optimum); the delay that won is tried again, after
-# a loss the next one in turn; the cheaper certified plan is kept. Measured on the pi/4
-# commute (bench section 3 on 49 states; CPU per plan, one BLAS thread, same session):
-#   delays cycled, every 2nd step:   90% within 0.1% of nested, max +0.86%; CPU median
-#                                    2.39 ms, p99 9.7 ms, mean 2.89 ms, 6.32 piece QPs/step
-#   cycled, every step:              94%, max +0.59% (earlier session); median 3.06 ms, p99
-#                                    10.8 ms, mean 3.56 ms, 7.94 QPs/step
-#   delay 2 only, every step:        90%, max +0.53%; median 2.76 ms, mean 3.43 ms, 7.84 QPs
-#   this setting (winner kept, every 96% (two states above 0.1%: +0.25%, +0.41%); median
-#   2nd step and after a win):       2.46 ms, p99 8.9 ms, mean 2.88 ms, 6.95 QPs/step
-#   the same every 3rd / 4th step:   more misses (cheap oracle) and no less CPU
-# The egoistic start runs where the warm search fails or, every SCREEN_STEPS steps, where its
-# screen (``_egoistic_may_win``, about 0.85 ms a step on the commute) says it may win.
-PATTERN_DELAYS = (2, 1, 3)
-DELAYED_STEPS = 2
+# The starts (module docstring, ``_alternatives``). Measured on the pi/4 commute and the
+# stop-and-go profile (bench section 3: share of commute states within 0.1% of nested SLSQP;
+# piece QPs per step, commute / stop-go; issue 12's note has the whole table):
+#   last pattern shifted, delays (2, 1, 3) every 2nd step (before):   96% of 49, 6.95 / 4.69
+#   last pattern as it is, nothing else:      88% of 50 (procrastinates at a departure: the
+#                                             AV keeps planning to go in 1 s), 4.78 / 3.75
+#   as it is, one other offset every step:    98% of 50, 6.53 / 4.62
+#   the same every 2nd step:                  78% of 50, 4.99 / 3.84
+#   shifted walk while speeds change, probes (1, 2, 3) only at a steady cruise, second walks
+#   cut at 4 QPs:                             98% of 50 and of 100, 3.77 / 3.54
+#   this rule (probes also while speeds change, delay 2 first; a cut second walk that
+#   wins runs on):                            98% of 50, 99% of 99 (one state +2.0%),
+#                                             about 3.9 / 3.8
+#   the same, the shifted pattern also among the probes: 99% of 100; SHIFT_ACCEL_TOL 0.05: 92%
+SHIFT_PV_TOL = 0.2      # m/s: the PV's preview changes by more over the horizon
+SHIFT_ACCEL_TOL = 0.1   # m/s^2: the AV accelerates by more
+PROBE_DELAYS = (2, 1, 3)   # 2 first: the cruise tests' better optima have kinks 2 later
+PROBE_STEPS = 8
+ALT_MAX_QPS = 4         # piece QPs of a second walk before it is compared
 SCREEN_STEPS = 4
 _BLAS = ThreadpoolController()
 
@@ -164,8 +164,8 @@ class StackelbergController:
         self.rejected_walks = 0     # walk results rejected by their certificate (diagnostic)
         self.plans = 0              # plans since construction or reset()
         self._step_count = 0        # steps since construction or reset() (the starts' cadence)
-        self._delay_index = 0       # the delay (PATTERN_DELAYS) the delayed start tries next
-        self._delay_won = False     # the last step's delayed start won (then it runs again)
+        self._probe_index = 0       # the delay (PROBE_DELAYS) the next probe tries
+        self._probe_won = False     # the last probe won (then it runs again)
         self.cert = Certifier(self.human, self.pieces, self.model)
         # certified best responses: by the KKT check of a prediction, or by a re-solve
         self.certificates = self.cert.counts
@@ -180,8 +180,8 @@ class StackelbergController:
         self.rejected_walks = 0
         self.plans = 0
         self._step_count = 0
-        self._delay_index = 0
-        self._delay_won = False
+        self._probe_index = 0
+        self._probe_won = False
         self.cert.reset()
         self._qp.reset()
         self.human.reset()
@@ -262,7 +262,8 @@ class StackelbergController:
             return None, sol.iterations
         resume = sol.pattern if sol.next_piece is None else sol.next_piece
         return Candidate(u=sol.u, predicted_u_human=pred, av_states=av_states, certificate=br,
-                         softened=sol.softened, resume=resume, on_kink=True), sol.iterations
+                         softened=sol.softened, resume=resume, on_kink=True,
+                         converged=sol.next_piece is None), sol.iterations
 
     def _egoistic_hint(self) -> Pattern | None:
         """The pattern of this step's egoistic best response, shifted (the next step's hint),
@@ -372,6 +373,25 @@ class StackelbergController:
         ru = region.R @ res.x
         return bool(np.all(ru >= region.lo - 1e-9) and np.all(ru <= region.hi + 1e-9))
 
+    def _alternatives(self, av: AVInstant, step: int) -> tuple[int, ...]:
+        """The offsets of the last pattern (``_offset_pattern``) walked beside it: shifted
+        (-1) while speeds change (the PV's preview not flat or the AV accelerating: kinks
+        tied to times, not to horizon positions); and, every PROBE_STEPS-th step and after a
+        probe won, delayed by one of PROBE_DELAYS (the next one after a loss)."""
+        offsets: tuple[int, ...] = ()
+        if abs(av.pv[-1] - av.pv[0]) > SHIFT_PV_TOL or abs(av.x0[2]) > SHIFT_ACCEL_TOL:
+            offsets = (-1,)
+        if step % PROBE_STEPS == 0 or self._probe_won:
+            # also while speeds change: a cruise that decelerates gently (|a| > 0.1 m/s^2)
+            # keeps worse optima for 40 steps without it (commute steps 3491-3527: +0.9%)
+            offsets += (PROBE_DELAYS[self._probe_index],)
+        return offsets
+
+    def _offset_pattern(self, pattern: Pattern, d: int) -> Pattern:
+        """The last step's final pattern shifted one step (d = -1: its kinks at the same
+        times) or delayed by d > 0 steps."""
+        return pattern.shifted() if d < 0 else self._delayed(pattern, d)
+
     def _delayed(self, pattern: Pattern, d: int) -> Pattern:
         """``pattern`` d steps later: each block of N rows moved toward the horizon's end, its
         first row repeated (the inverse direction of ``Pattern.shifted``)."""
@@ -423,6 +443,28 @@ class StackelbergController:
                                      on_kink=False, best_iterate=True)
         return cand, iterations
 
+    def _alternative_walk(self, start: Pattern, first: Pattern, cand: Candidate,
+                          av: AVInstant, hum: HumanInstant) -> tuple[Candidate | None, int]:
+        """A second walk, from ``start``: at most ALT_MAX_QPS piece QPs, then, if it is
+        already cheaper than ``cand`` (the walk from ``first``), on to convergence. Returns
+        the candidate if it beats ``cand`` (else None) and the piece QPs solved."""
+        if start.normalized().key() == first.normalized().key():
+            return None, 0          # an offset that moves no kink would walk the same way
+        limit = self.max_piece_iterations
+        self.max_piece_iterations = min(limit, ALT_MAX_QPS)
+        try:
+            alt, iterations = self._walk(start, av, hum)
+        finally:
+            self.max_piece_iterations = limit
+        if alt is None or self._cand_cost(av, alt) >= self._cand_cost(av, cand):
+            return None, iterations
+        if not alt.converged:
+            more, it_m = self._walk(alt.resume, av, hum)
+            iterations += it_m
+            if more is not None and self._cand_cost(av, more) < self._cand_cost(av, alt):
+                alt = more
+        return alt, iterations
+
     def plan(self, av_state: np.ndarray, human_state: np.ndarray,
              pv_speed: np.ndarray) -> AVPlan:
         """One planning instant: the AV's inputs and the predicted human best response.
@@ -436,9 +478,10 @@ class StackelbergController:
         2. If that does not settle, start the region-constrained piece walk (``_solve_from``)
            from the pattern of the best certified iterate, which lies in its own piece by
            construction, so the walk can only lower the bilevel cost.
-        Steps 1-2 run from the warm start (the shifted previous pattern) and, where due, from
-        that pattern delayed and from the egoistic plan's best response (module docstring,
-        ``DELAYED_STEPS``, ``SCREEN_STEPS``); the cheapest certified plan is kept.
+        Steps 1-2 run from the warm start (the last step's final pattern) and, where due,
+        from that pattern shifted or delayed and from the egoistic plan's best response
+        (module docstring, ``_alternatives``, ``SCREEN_STEPS``); the cheapest certified plan
+        is kept.
         3. Fallbacks: previous plan shifted, then the egoistic plan.
 
         Raises ValueError unless av_state and human_state have shape (3,) and pv_speed (N,),
@@ -503,23 +546,22 @@ class StackelbergController:
         cand, iterations = self._search(warm.pattern, warm.on_kink, av, hum)
         step = self._step_count
         self._step_count += 1
-        due = step % DELAYED_STEPS == 0 or self._delay_won
-        self._delay_won = False
-        if warm.pattern is not None and cand is not None and cand.on_kink and due:
-            # the warm pattern delayed: the better optima at cruise (PATTERN_DELAYS); the delay
-            # that won last is tried again, after a loss the next one in turn
-            delay = PATTERN_DELAYS[self._delay_index]
-            alt, it_d = self._walk(self._delayed(warm.pattern, delay), av, hum)
+        for d in self._alternatives(av, step):
+            if warm.pattern is None or cand is None or not cand.on_kink:
+                break
+            alt, it_d = self._alternative_walk(self._offset_pattern(warm.pattern, d),
+                                               warm.pattern, cand, av, hum)
             iterations += it_d
-            if alt is not None and self._cand_cost(av, alt) < self._cand_cost(av, cand):
+            if d > 0:
+                self._probe_won = alt is not None
+                if alt is None:
+                    self._probe_index = (self._probe_index + 1) % len(PROBE_DELAYS)
+            if alt is not None:
                 cand = alt
-                self._delay_won = True
-            else:
-                self._delay_index = (self._delay_index + 1) % len(PATTERN_DELAYS)
         if warm.pattern is not None and (cand is None or (
                 step % SCREEN_STEPS == 0 and self._egoistic_may_win(av, hum, cand))):
-            # two starts, the better kept: the warm start (shifted previous pattern) can end in
-            # a worse local optimum than the egoistic plan's piece (measured on the commute:
+            # two starts, the better kept: the warm start (the last pattern) can end in a
+            # worse local optimum than the egoistic plan's piece (measured on the commute:
             # up to 0.7% above a nested SLSQP from the egoistic plan)
             alt, it_e = self._search(None, False, av, hum)
             iterations += it_e
@@ -531,7 +573,7 @@ class StackelbergController:
                                               cand.certificate)
             status, fallback = "solved", cand.fallback
             br_error = float(np.max(np.abs(certificate.u - u_h)))
-            self._warm = WarmStart(pattern=cand.resume.shifted(), on_kink=cand.on_kink,
+            self._warm = WarmStart(pattern=cand.resume, on_kink=cand.on_kink,
                                    previous_u=u.copy(), egoistic=self._egoistic_hint())
         else:
             status = "fallback"

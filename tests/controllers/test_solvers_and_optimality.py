@@ -15,6 +15,7 @@ from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, HumanPlanner, Stackelber
 from socialav.controllers.bilevel import WarmStart
 from socialav.controllers.piece_qp import SOLVERS, PieceCost
 from socialav.controllers.pieces import Pattern
+from socialav.controllers.stackelberg import PROBE_DELAYS
 
 N = 30
 VMAX = 30.0
@@ -210,12 +211,13 @@ def _pattern(ctrl: StackelbergController, text: str) -> Pattern:
     return Pattern(np.array([{".": 0, "L": -1, "U": 1}[c] for c in text]), ctrl.pieces.rows)
 
 
-# Two steps of the pi/4 commute (bench/controller.py section 3, steps 4156 and 4645) at highway
-# cruise with the warm start the closed loop handed them: AV state, human state, PV preview,
-# and the warm pattern (slack_up | slack_dn rows; gap and speed rows inactive). From these warm
-# starts the warm walk alone ended 0.28% and 1.39% above nested SLSQP, the egoistic screen
-# silent: a better local optimum has the human's headway-error kinks two steps later. The
-# reference is nested SLSQP from the egoistic plan (``nested_polish``: 7 s and 1 s).
+# Two steps of the pi/4 commute (bench/controller.py section 3, steps 4156 and 4645, the loop
+# before this session's start rule) at highway cruise with the start pattern the loop handed
+# them: AV state, human state, PV preview, and the pattern (slack_up | slack_dn rows; gap and
+# speed rows inactive). Walked from these patterns alone the plans end 0.28% and 1.39% above
+# nested SLSQP, the egoistic screen silent: a better local optimum has the human's
+# headway-error kinks two steps later (the probe's first delay, PROBE_DELAYS). The reference
+# is nested SLSQP from the egoistic plan (``nested_polish``: 7 s and 1 s).
 CRUISE_STATES: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] = [
     (np.array([40.29794, 29.49859, 0.000798]), np.array([34.49663, 29.49663, 0.001933]),
      np.full(N, 29.5), "L" * 20 + "." * 4 + "L" * 6 + "L" * 25 + "." * 5),
@@ -246,22 +248,31 @@ def test_a_cruise_warm_start_does_not_keep_a_worse_local_optimum(case: int) -> N
     assert ours <= c_ref + 1e-3 * max(abs(c_ref), 1.0), (ours, c_ref)
 
 
-def test_a_delayed_start_that_won_runs_again_with_the_same_delay() -> None:
-    """The delayed start's cadence: on the cruise state above, the first step's delayed start
-    (delay PATTERN_DELAYS[0], due on step 0) wins, so the next step, although off the
-    DELAYED_STEPS cadence, tries the same delay again."""
-    av_x0, h_x0, pv, slacks = CRUISE_STATES[0]
-    ctrl = make()
-    delays: list[int] = []
-    delayed = ctrl._delayed
+def test_the_second_start_follows_the_speeds_and_a_winning_probe_repeats() -> None:
+    """While the PV's preview changes, every step also walks the shifted pattern (-1); on
+    either preview, a probe (PROBE_DELAYS) every PROBE_STEPS steps, repeated on the next step
+    with the same delay after it won, the next delay after it lost."""
+    av_x0, h_x0 = np.array([40.29794, 29.49859, 0.000798]), np.array([34.49663, 29.49663, 0.0])
+    slacks = "L" * 20 + "." * 4 + "L" * 6 + "L" * 25 + "." * 5
+    for pv, expect_shift in ((np.full(N, 29.5), False), (np.linspace(29.5, 26.0, N), True)):
+        ctrl = make()
+        offsets: list[int] = []
+        offset = ctrl._offset_pattern
 
-    def spy(pattern: Pattern, d: int) -> Pattern:
-        delays.append(d)
-        return delayed(pattern, d)
+        def spy(pattern: Pattern, d: int, offset=offset, offsets=offsets) -> Pattern:
+            offsets.append(d)
+            return offset(pattern, d)
 
-    ctrl._delayed = spy  # type: ignore[method-assign]
-    warm = WarmStart(pattern=_pattern(ctrl, slacks + "." * (2 * N)), on_kink=True)
-    for _ in range(2):
-        ctrl._warm = warm
-        assert ctrl.plan(av_x0, h_x0, pv).status == "solved"
-    assert delays == [2, 2], delays
+        ctrl._offset_pattern = spy  # type: ignore[method-assign]
+        warm = WarmStart(pattern=_pattern(ctrl, slacks + "." * (2 * N)), on_kink=True)
+        seen: list[list[int]] = []
+        for _ in range(3):
+            ctrl._warm = warm
+            won = ctrl._probe_won
+            index = ctrl._probe_index
+            before = len(offsets)
+            assert ctrl.plan(av_x0, h_x0, pv).status == "solved"
+            seen.append(offsets[before:])
+            probe = [PROBE_DELAYS[index]] if len(seen) == 1 or won else []
+            assert seen[-1] == ([-1] if expect_shift else []) + probe, seen
+        assert expect_shift or len(seen[0]) == 1

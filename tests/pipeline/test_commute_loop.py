@@ -1,10 +1,19 @@
-"""The closed loop over the whole built-in commute: no collision, the AV within its bounds."""
+"""The closed loop over the built-in commute: no collision, the AV within its bounds; the
+socially compatible AV's plan at a departure against nested SLSQP."""
 
 from __future__ import annotations
 
 import numpy as np
-from socialav.controllers import EgoisticController, HumanParams, HumanPlanner, IDMParams
-from socialav.controllers.loop import simulate
+from scipy.optimize import minimize
+from socialav.controllers import (
+    DEFAULT_HUMAN_WEIGHTS,
+    EgoisticController,
+    HumanParams,
+    HumanPlanner,
+    IDMParams,
+    StackelbergController,
+)
+from socialav.controllers.loop import pv_preview, simulate
 from socialav.controllers.metrics import compute_metrics
 from socialav.pipeline.scenarios import commute_profile
 from threadpoolctl import threadpool_limits
@@ -29,3 +38,56 @@ def test_commute_run_is_collision_free_and_within_bounds() -> None:
     m = compute_metrics(tr)
     assert all(np.isfinite(v.mean_gap_m) and np.isfinite(v.mean_time_headway_s)
                for v in m.vehicles.values())
+
+
+def commute_step(k: int, alternatives: bool = True
+                 ) -> tuple[StackelbergController, np.ndarray, np.ndarray, np.ndarray, float]:
+    """The pi/4 commute's closed loop (as bench/controller.py runs it) up to step k: the
+    controller, the AV and human states and the PV preview at k, and the bilevel cost of the
+    in-loop plan there with the human's best response re-solved. ``alternatives=False``:
+    the controller walks from the last pattern only."""
+    full = commute_profile()
+    vmax = float(full.max())
+    ctrl = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0,
+                                 speed_limit=vmax)
+    if not alternatives:
+        ctrl._alternatives = lambda av, step: ()  # type: ignore[method-assign]
+    n = ctrl.model.horizon
+    human = HumanPlanner(ctrl.human_params, ctrl.model)
+    tr = simulate(full[:k + n + 1], ctrl, human, IDMParams(desired_speed_mps=vmax),
+                  keep_plans=True)
+    av_x0 = np.array([tr.gap_m[k, 0], tr.speed_mps[k, 0], tr.accel_mps2[k, 0]])
+    h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
+    pv = pv_preview(full, k, n)
+    return ctrl, av_x0, h_x0, pv, exact_cost(ctrl, av_x0, h_x0, pv, tr.plans[k].u_av)
+
+
+def exact_cost(ctrl: StackelbergController, av_x0: np.ndarray, h_x0: np.ndarray,
+               pv: np.ndarray, u: np.ndarray) -> float:
+    """The bilevel cost (eq. 7) of AV inputs u, the human's QP re-solved for them."""
+    br = HumanPlanner(ctrl.human_params).plan(h_x0, ctrl.model.predict(av_x0, u, pv)[:, 1])
+    return ctrl.bilevel_cost(av_x0, pv, u, br.states[1:, 1])
+
+
+def test_a_departure_is_planned_as_well_as_nested_slsqp_plans_it() -> None:
+    """Commute step 122: the PV pulls away from a standstill. Walked only from the last
+    pattern as it is, the plan keeps its start of motion at the same place in the horizon
+    step after step (the AV keeps planning to go a second later): 6% above nested SLSQP
+    (SLSQP on u_AV from the egoistic plan, the human re-solved in every evaluation). The
+    shifted pattern, walked while speeds change, ends within 0.1% of it."""
+    ctrl, av_x0, h_x0, pv, ours = commute_step(122)
+    rows = ctrl.avqp.rows
+    _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
+    g, lo_g, hi_g = ctrl.avqp.G, lo[rows.states], hi[rows.states]
+    u_ego, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
+    res = minimize(lambda u: exact_cost(ctrl, av_x0, h_x0, pv, u), u_ego, method="SLSQP",
+                   bounds=list(zip(lo[rows.inputs], hi[rows.inputs], strict=True)),
+                   constraints=[{"type": "ineq", "fun": lambda u: g @ u - lo_g},
+                                {"type": "ineq", "fun": lambda u: hi_g - g @ u}],
+                   options={"maxiter": 50, "ftol": 1e-10})
+    u_ref = np.clip(res.x, lo[rows.inputs], hi[rows.inputs])
+    assert ctrl.avqp.violation(av_x0, pv, u_ref) <= 1e-6
+    c_ref = exact_cost(ctrl, av_x0, h_x0, pv, u_ref)
+    assert ours <= c_ref + 1e-3 * max(abs(c_ref), 1.0), (ours, c_ref)
+    *_, stuck = commute_step(122, alternatives=False)
+    assert stuck > c_ref + 1e-2 * max(abs(c_ref), 1.0), (stuck, c_ref)
