@@ -312,7 +312,8 @@ class BestResponsePieces:
         norm[flat] = 1.0
         # bounds of the inactive rows (the |.| row's side by its active slack row: r_rd >= 0
         # with s = r, else <= 0; d_H >= d_s; the speed rows' offsets come with the instant)
-        # and of the eliminated ones by kind (_ELIM_LO/_HI: |.|, gap, speed at lower/upper)
+        # and of the eliminated ones by kind (_elim_lo/_elim_hi: |.|, gap, speed at its
+        # lower / upper bound)
         up1 = up & ~bi
         lo = self._lo_inactive.copy()
         hi = self._hi_inactive.copy()

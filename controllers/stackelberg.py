@@ -228,10 +228,10 @@ class StackelbergController:
         u, _, _, _ = self.egoistic.solve_inputs(av.x0, av.pv)
         return u
 
-    def _solve_from(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
-                    ) -> PieceSolution | None:
-        """The piece walk from ``pattern`` (``bilevel.walk_pieces``), at most
-        ``max_piece_iterations`` piece QPs; its pieces are kept for this step."""
+    def _solve_from(self, pattern: Pattern, av: AVInstant, hum: HumanInstant,
+                    limit: int | None = None) -> PieceSolution | None:
+        """The piece walk from ``pattern`` (``bilevel.walk_pieces``), at most ``limit``
+        (default ``max_piece_iterations``) piece QPs; its pieces are kept for this step."""
 
         def solve(maps: PieceMaps, region: Region) -> tuple[PieceCost, qp.QPResult, bool]:
             cost_qp = self.costs.piece(maps.vh0, maps.Vh, av.ce)
@@ -240,14 +240,16 @@ class StackelbergController:
 
         return walk_pieces(self.pieces, hum, pattern, solve,
                            lambda u, maps: self.costs.total(av.ce, u, maps.human_speeds(u)),
-                           self.avqp.rows.extra, self.max_piece_iterations,
+                           self.avqp.rows.extra,
+                           self.max_piece_iterations if limit is None else limit,
                            self._step_pieces)
 
-    def _walk(self, pattern: Pattern, av: AVInstant, hum: HumanInstant
-              ) -> tuple[Candidate | None, int]:
-        """The region-constrained piece walk from ``pattern``, certified by a best response.
-        Returns the candidate (None when the walk fails) and the piece QPs it took."""
-        sol = self._solve_from(pattern, av, hum)
+    def _walk(self, pattern: Pattern, av: AVInstant, hum: HumanInstant,
+              limit: int | None = None) -> tuple[Candidate | None, int]:
+        """The region-constrained piece walk from ``pattern`` (at most ``limit`` piece QPs,
+        ``_solve_from``), certified by a best response. Returns the candidate (None when the
+        walk fails) and the piece QPs it took."""
+        sol = self._solve_from(pattern, av, hum, limit)
         if sol is None:
             return None, 1
         av_states, br, pred = self.cert.piece(sol.maps, sol.u, hum, av)
@@ -450,18 +452,17 @@ class StackelbergController:
         the candidate if it beats ``cand`` (else None) and the piece QPs solved."""
         if start.normalized().key() == first.normalized().key():
             return None, 0          # an offset that moves no kink would walk the same way
-        limit = self.max_piece_iterations
-        self.max_piece_iterations = min(limit, ALT_MAX_QPS)
-        try:
-            alt, iterations = self._walk(start, av, hum)
-        finally:
-            self.max_piece_iterations = limit
-        if alt is None or self._cand_cost(av, alt) >= self._cand_cost(av, cand):
+        alt, iterations = self._walk(start, av, hum, min(self.max_piece_iterations,
+                                                         ALT_MAX_QPS))
+        if alt is None:
+            return None, iterations
+        c_alt = self._cand_cost(av, alt)
+        if c_alt >= self._cand_cost(av, cand):
             return None, iterations
         if not alt.converged:
             more, it_m = self._walk(alt.resume, av, hum)
             iterations += it_m
-            if more is not None and self._cand_cost(av, more) < self._cand_cost(av, alt):
+            if more is not None and self._cand_cost(av, more) < c_alt:
                 alt = more
         return alt, iterations
 

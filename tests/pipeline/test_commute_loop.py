@@ -59,13 +59,14 @@ def commute_step(k: int, alternatives: bool = True
     av_x0 = np.array([tr.gap_m[k, 0], tr.speed_mps[k, 0], tr.accel_mps2[k, 0]])
     h_x0 = np.array([tr.gap_m[k, 1], tr.speed_mps[k, 1], tr.accel_mps2[k, 1]])
     pv = pv_preview(full, k, n)
-    return ctrl, av_x0, h_x0, pv, exact_cost(ctrl, av_x0, h_x0, pv, tr.plans[k].u_av)
+    return ctrl, av_x0, h_x0, pv, exact_cost(ctrl, HumanPlanner(ctrl.human_params), av_x0,
+                                             h_x0, pv, tr.plans[k].u_av)
 
 
-def exact_cost(ctrl: StackelbergController, av_x0: np.ndarray, h_x0: np.ndarray,
-               pv: np.ndarray, u: np.ndarray) -> float:
+def exact_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,
+               h_x0: np.ndarray, pv: np.ndarray, u: np.ndarray) -> float:
     """The bilevel cost (eq. 7) of AV inputs u, the human's QP re-solved for them."""
-    br = HumanPlanner(ctrl.human_params).plan(h_x0, ctrl.model.predict(av_x0, u, pv)[:, 1])
+    br = human.plan(h_x0, ctrl.model.predict(av_x0, u, pv)[:, 1])
     return ctrl.bilevel_cost(av_x0, pv, u, br.states[1:, 1])
 
 
@@ -79,15 +80,17 @@ def test_a_departure_is_planned_as_well_as_nested_slsqp_plans_it() -> None:
     rows = ctrl.avqp.rows
     _, lo, hi = ctrl.avqp.vectors(av_x0, pv)
     g, lo_g, hi_g = ctrl.avqp.G, lo[rows.states], hi[rows.states]
+    human = HumanPlanner(ctrl.human_params)
     u_ego, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
-    res = minimize(lambda u: exact_cost(ctrl, av_x0, h_x0, pv, u), u_ego, method="SLSQP",
+    res = minimize(lambda u: exact_cost(ctrl, human, av_x0, h_x0, pv, u), u_ego,
+                   method="SLSQP",
                    bounds=list(zip(lo[rows.inputs], hi[rows.inputs], strict=True)),
                    constraints=[{"type": "ineq", "fun": lambda u: g @ u - lo_g},
                                 {"type": "ineq", "fun": lambda u: hi_g - g @ u}],
                    options={"maxiter": 50, "ftol": 1e-10})
     u_ref = np.clip(res.x, lo[rows.inputs], hi[rows.inputs])
     assert ctrl.avqp.violation(av_x0, pv, u_ref) <= 1e-6
-    c_ref = exact_cost(ctrl, av_x0, h_x0, pv, u_ref)
+    c_ref = exact_cost(ctrl, human, av_x0, h_x0, pv, u_ref)
     assert ours <= c_ref + 1e-3 * max(abs(c_ref), 1.0), (ours, c_ref)
     *_, stuck = commute_step(122, alternatives=False)
     assert stuck > c_ref + 1e-2 * max(abs(c_ref), 1.0), (stuck, c_ref)
