@@ -261,6 +261,9 @@ class HumanPlanner:
         self._a_dense = np.array(self.qp.A)        # writable copy for DAQP
         self._h_retry = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SLACK_CURVATURE_RETRY)])
         self._h_screen = self.qp.P + np.diag(np.r_[np.zeros(n), np.full(n, SCREEN_CURVATURE)])
+        # DAQP's workspaces of the two problems solved every step (qp.DaqpWorkspace)
+        self._daqp_plan = qp.DaqpWorkspace(self._h_dense, self._a_dense, PRIMAL_TOL)
+        self._daqp_screen = qp.DaqpWorkspace(self._h_screen, self._a_dense, PRIMAL_TOL)
         self._solver: qp.QPSolver | None = None
         if backend == "osqp":
             # tight tolerances so the exact polish finds the active set (the certificate)
@@ -272,7 +275,9 @@ class HumanPlanner:
             self._build_cvxpy()
 
     def reset(self) -> None:
-        """Forget the OSQP / cvxpy warm start (DAQP keeps nothing between solves)."""
+        """Forget the warm starts: DAQP's last working sets, OSQP's and cvxpy's iterates."""
+        self._daqp_plan.reset()
+        self._daqp_screen.reset()
         if self._solver is not None:
             self._solver.reset()
         self._cvx_cold = True
@@ -355,7 +360,7 @@ class HumanPlanner:
         n = self.model.horizon
         lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)
         q, lo, hi = self.qp.vectors(x0, lead)
-        res = self._daqp(self._h_screen, q, lo, hi, active_guess)
+        res = self._daqp(self._daqp_screen, q, lo, hi, active_guess)
         if not res.ok:
             return self.plan(human_state, lead_speed)
         z = res.x
@@ -365,13 +370,13 @@ class HumanPlanner:
                          status="solved", solve_time_s=time.perf_counter() - t0,
                          iterations=res.iterations, cost=cost, duals=res.y)
 
-    def _daqp(self, h: np.ndarray, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+    def _daqp(self, ws: qp.DaqpWorkspace, q: np.ndarray, lo: np.ndarray, hi: np.ndarray,
               active_guess: np.ndarray | None) -> qp.QPResult:
-        """DAQP from ``active_guess`` (a warm start), repeated cold when that fails."""
-        res = qp.solve_dense(h, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL,
-                             active=active_guess)
-        if not res.ok and active_guess is not None:
-            res = qp.solve_dense(h, q, self._a_dense, lo, hi, primal_tol=PRIMAL_TOL)
+        """DAQP in its workspace from ``active_guess`` (a warm start; without it, from the
+        last solve's working set), repeated cold when that fails."""
+        res = ws.solve(q, lo, hi, active_guess)
+        if not res.ok:
+            res = ws.solve(q, lo, hi)       # cold: a failed solve resets the workspace
         return res
 
     def plan(self, human_state: np.ndarray, lead_speed: np.ndarray,
@@ -395,7 +400,7 @@ class HumanPlanner:
                 if res.ok:      # exact on OSQP's active set (as the DAQP path below)
                     res = qp.polish(self.qp.P, q, self.qp.A, lo, hi, res) or res
             else:
-                res = self._daqp(self._h_dense, q, lo, hi, active_guess)
+                res = self._daqp(self._daqp_plan, q, lo, hi, active_guess)
                 if not res.ok:
                     res = qp.solve_dense(self._h_retry, q, self._a_dense, lo, hi,
                                          primal_tol=PRIMAL_TOL)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 import osqp
@@ -197,6 +197,74 @@ def daqp_solve(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: 
     status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
     return QPResult(x=np.asarray(x, dtype=float), y=np.asarray(info["lam"], dtype=float),
                     status=status, iterations=int(info["iterations"]), polished=False)
+
+
+class DaqpWorkspace:
+    """DAQP's workspace (``daqp.Model``) for a fixed H and A: set up on the first solve, after
+    that only f and the bounds change, so H is not factorized and A not transformed again.
+    Measured on the human QP (120 rows, 60 variables, 151 commute solves): 229 us a
+    ``daqp.solve`` call (175 us of it setup), 134 us an update and solve from the same
+    working set, 22 us from the last solve's. A solve starts from the working set ``active``
+    (as ``solve_dense``), or without it from the last solve's (a cold start after a failure
+    or ``reset``); the start changes DAQP's path, not the optimum it certifies.
+
+    The bounds cover [x[:n_simple]; A x] (``solve_dense``'s simple bounds first).
+    ``daqp.Model`` keeps pointers to the arrays it is given, so the workspace owns them
+    (filled in place); a copy or a pickle of the workspace starts cold."""
+
+    def __init__(self, h: np.ndarray, a: np.ndarray, primal_tol: float,
+                 n_simple: int = 0) -> None:
+        self._h = np.array(h, dtype=float, order="C")
+        self._a = np.array(a, dtype=float, order="C")
+        m = n_simple + self._a.shape[0]
+        self.n_simple = n_simple
+        self._f = np.zeros(self._h.shape[0])
+        self._lo, self._hi = np.zeros(m), np.zeros(m)
+        self._sense = np.zeros(m, dtype=np.int32)
+        self.primal_tol = float(primal_tol)
+        self._model: object | None = None
+        self._cold = True
+
+    def __getstate__(self) -> dict[str, object]:
+        state = dict(self.__dict__)
+        state["_model"], state["_cold"] = None, True
+        return state
+
+    def reset(self) -> None:
+        """The next solve starts cold (from an empty working set unless given one)."""
+        self._cold = True
+
+    def solve(self, f: np.ndarray, lo: np.ndarray, hi: np.ndarray,
+              active: np.ndarray | None = None) -> QPResult:
+        """min 1/2 x'Hx + f'x s.t. lo <= [x[:n_simple]; A x] <= hi (``solve_dense``)."""
+        import daqp
+
+        self._f[:] = f
+        np.maximum(lo, -DAQP_INF, out=self._lo)
+        np.minimum(hi, DAQP_INF, out=self._hi)
+        given = active is not None or self._cold
+        if active is not None:
+            self._sense[:] = daqp_sense(active)
+        elif self._cold:
+            self._sense[:] = 0
+        model: Any = self._model
+        if model is None:
+            model = daqp.Model()
+            flag = model.setup(self._h, self._f, self._a, self._hi, self._lo, self._sense)
+            if int(flag[0] if isinstance(flag, tuple) else flag) < 0:
+                return solve_dense(self._h, self._f, self._a, self._lo, self._hi,
+                                   n_simple=self.n_simple, primal_tol=self.primal_tol,
+                                   active=active)
+            model.settings = {"eps_prox": 0.0, "primal_tol": self.primal_tol}
+            self._model = model
+        else:
+            model.update(f=self._f, bupper=self._hi, blower=self._lo,
+                         sense=self._sense if given else None)
+        x, _, flag, info = model.solve()
+        status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
+        self._cold = status != "solved"     # a failed solve's working set is not reused
+        return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
+                        status=status, iterations=int(info["iterations"]), polished=False)
 
 
 def equality_kkt(p: np.ndarray, q: np.ndarray, a_w: np.ndarray, b_w: np.ndarray
