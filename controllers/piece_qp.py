@@ -49,11 +49,14 @@ BIG = 1e4                # |R u| <= ||u||_2 <= 22 for unit rows: a bound past BI
 
 @dataclass(frozen=True)
 class PieceCost:
-    """1/2 u'Hu + q'u with a factor W (W'W = H/2, used by the cvxpy backend)."""
+    """1/2 u'Hu + q'u with a factor W (W'W = H/2, used by the cvxpy backend). ``fixed``: H
+    is the same matrix on every call (the egoistic QP's), so a backend may keep its
+    factorization between calls."""
 
     h: np.ndarray
     q: np.ndarray
     w: np.ndarray
+    fixed: bool = False
 
 
 class PieceQPSolver(Protocol):
@@ -127,6 +130,8 @@ class DaqpPieceQP:
         self._a_full = np.vstack([g, np.zeros((3 * horizon, horizon))])
         self._g = np.array(g, dtype=float, order="C")      # writable (DAQP needs that)
         self._av_lo = self._av_hi = np.zeros(0)
+        # a fixed H without region rows (the egoistic QP): DAQP's workspace, set up once
+        self._fixed: tuple[np.ndarray, qp.DaqpWorkspace] | None = None
 
     def solve(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray, r: np.ndarray,
               r_lo: np.ndarray, r_hi: np.ndarray) -> qp.QPResult:
@@ -144,6 +149,8 @@ class DaqpPieceQP:
         if lo is not self._step_lo:          # a new control step (AVInstant's bounds)
             self._step_lo, self._prev, self._cur = lo, self._cur, []
             self._av_lo, self._av_hi = np.maximum(lo, -qp.DAQP_INF), np.minimum(hi, qp.DAQP_INF)
+        if cost.fixed and m == 0:
+            return self._solve_fixed(cost)
         if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
             self._cur.append(np.zeros(0, dtype=np.int8))
             return _empty(cost.q.shape[0], lo.shape[0] + m)
@@ -166,6 +173,15 @@ class DaqpPieceQP:
         self._cur.append(side_of(res.y) if res.ok else np.zeros(0, dtype=np.int8))
         return res
 
+    def _solve_fixed(self, cost: PieceCost) -> qp.QPResult:
+        """A region-free QP whose H does not change (``PieceCost.fixed``) in its workspace:
+        from the last such solve's working set, without refactorizing H (35 -> about 10 us
+        on the egoistic QP)."""
+        if self._fixed is None or self._fixed[0] is not cost.h:
+            self._fixed = (cost.h, qp.DaqpWorkspace(cost.h, self._g, PRIMAL_TOL,
+                                                    n_simple=self.n))
+        return self._fixed[1].solve(cost.q, self._av_lo, self._av_hi)
+
     def solve_soft(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray) -> qp.QPResult:
         h, f, lo_s, hi_s = self.soft.data(cost, lo, hi)
         res = qp.solve_dense(h, f, self.soft.a, lo_s, hi_s, n_simple=h.shape[0],
@@ -173,8 +189,10 @@ class DaqpPieceQP:
         return self.soft.result(res.x, res.y, res.status, res.iterations)
 
     def reset(self) -> None:
-        """Forget the last active sets (the guesses)."""
+        """Forget the last active sets (the guesses) and the fixed QP's working set."""
         self._step_lo, self._prev, self._cur = None, [], []
+        if self._fixed is not None:
+            self._fixed[1].reset()
 
 
 def side_of(y: np.ndarray) -> np.ndarray:
