@@ -58,3 +58,29 @@ def idm_advance(gap_m: np.ndarray, speed_mps: np.ndarray, accel_mps2: np.ndarray
     applied = np.where(stop, -speed_mps / dt_s, acc)
     gap_new = gap_m + lead_speed_mps * dt_s - travelled
     return gap_new, v_new, applied
+
+
+def idm_scalar_acceleration(params: IDMParams, gap_m: float, speed_mps: float,
+                            lead_speed_mps: float) -> float:
+    """``idm_acceleration`` for one vehicle on Python floats (the closed loop's IDM vehicles:
+    about 5x faster than the array form on one-element arrays; tests/controllers/test_loop.py
+    checks the loop against ``idm_step``)."""
+    p = params
+    s = max(gap_m, 1e-3)
+    brake_scale = 2.0 * math.sqrt(p.max_accel_mps2 * p.comfort_decel_mps2)
+    s_star = p.standstill_gap_m + max(
+        0.0, speed_mps * p.time_headway_s + speed_mps * (speed_mps - lead_speed_mps) / brake_scale)
+    return p.max_accel_mps2 * (1.0 - (speed_mps / p.desired_speed_mps) ** p.delta
+                               - (s_star / s) ** 2)
+
+
+def idm_scalar_advance(gap_m: float, speed_mps: float, accel_mps2: float, lead_speed_mps: float,
+                       dt_s: float) -> tuple[float, float, float]:
+    """``idm_advance`` for one vehicle on Python floats: (gap, speed, applied)."""
+    v_new = speed_mps + accel_mps2 * dt_s
+    if v_new < 0:
+        # stops exactly within the step (Treiber & Kesting's rule)
+        travelled = -0.5 * speed_mps**2 / (accel_mps2 if accel_mps2 < 0 else -1.0)
+        return gap_m + lead_speed_mps * dt_s - travelled, 0.0, -speed_mps / dt_s
+    travelled = speed_mps * dt_s + 0.5 * accel_mps2 * dt_s**2
+    return gap_m + lead_speed_mps * dt_s - travelled, v_new, accel_mps2

@@ -22,9 +22,11 @@ lives in its controller and is recorded from ``AVPlan.fallback``.
 
 from __future__ import annotations
 
+import gc
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Protocol, runtime_checkable
 
@@ -32,7 +34,7 @@ import numpy as np
 
 from .av import AVPlan
 from .human import HumanPlan, HumanPlanner
-from .idm import idm_acceleration, idm_advance, idm_equilibrium_gap
+from .idm import idm_equilibrium_gap, idm_scalar_acceleration, idm_scalar_advance
 from .model import LongitudinalModel, shift_inputs
 from .params import AVParams, HumanParams, IDMParams
 
@@ -218,18 +220,18 @@ class IDMFollower:
         return np.array([gap, v, 0.0])
 
     def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None) -> Decision:
-        return Decision(u_mps2=float(idm_acceleration(self.params, state[:1], state[1:2],
-                                                      np.array([ahead.speed_mps]))[0]))
+        return Decision(u_mps2=idm_scalar_acceleration(self.params, float(state[0]),
+                                                       float(state[1]), ahead.speed_mps))
 
     def advance(self, state: np.ndarray, u_mps2: float, lead_speed_mps: float, dt_s: float
                 ) -> tuple[np.ndarray, float]:
-        g, v, a = idm_advance(state[:1], state[1:2], np.array([u_mps2]),
-                              np.array([lead_speed_mps]), dt_s)
-        return np.array([g[0], v[0], a[0]]), float(a[0])
+        g, v, a = idm_scalar_advance(float(state[0]), float(state[1]), u_mps2, lead_speed_mps,
+                                     dt_s)
+        return np.array([g, v, a]), a
 
     def final_accel(self, state: np.ndarray, lead_speed_mps: float) -> float:
-        return float(idm_acceleration(self.params, state[:1], state[1:2],
-                                      np.array([lead_speed_mps]))[0])
+        return idm_scalar_acceleration(self.params, float(state[0]), float(state[1]),
+                                       lead_speed_mps)
 
 
 @dataclass(frozen=True)
@@ -295,13 +297,30 @@ class Trace:
         return np.isin(self.status_by[:, self.column("HV0")], SOLVED)
 
 
+@contextmanager
+def cyclic_gc_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off for the block (restored after it, as it was).
+    A run that keeps its plans holds thousands of live objects; a full collection among them
+    stopped one control step for 38.5 ms (12 I-80 leaders at pi/4, gc.callbacks), which the
+    step's time would count. The loop makes no reference cycles of its own; what others make
+    is collected after the run."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
              dt_s: float, horizon: int, initial: np.ndarray | None = None,
              steps: int | None = None, keep_plans: bool = False,
              progress: Callable[[int, int], None] | None = None) -> Trace:
     """Run the chain behind ``profile`` (lead speeds at dt) for ``steps`` steps (default: the
     whole profile). ``initial`` (F, 3) rows [gap, speed, accel]; default each follower's
-    equilibrium at the profile's first speed. Never raises on a solver failure: each
+    equilibrium at the profile's first speed. The steps run with Python's cyclic garbage
+    collector paused (``cyclic_gc_paused``). Never raises on a solver failure: each
     follower's fallbacks are recorded per step."""
     lead = np.asarray(profile, dtype=float)
     if lead.ndim != 1 or lead.shape[0] < 2:
@@ -323,33 +342,34 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
     status = np.full((total, nf), "", dtype=object)
     pred = np.full((total, nf), np.nan)
     plans: list[AVPlan] = []
-    for k in range(total):
-        ahead = Ahead(speed_mps=float(lead[k]), preview_mps=preview(lead, k, horizon + 1))
-        decisions: list[Decision] = []
-        for i, f in enumerate(vehicles):
-            behind = x[k, i + 1] if i + 1 < nf else None
-            d = f.decide(x[k, i].copy(), ahead, None if behind is None else behind.copy())
-            decisions.append(d)
-            speed = float(x[k, i, 1])
-            ahead = Ahead(speed_mps=speed, leader=d,
-                          preview_mps=d.plan_speed_mps if d.plan_speed_mps is not None
-                          else np.full(horizon + 1, speed))
-            if keep_plans and d.plan is not None:
-                plans.append(d.plan)
-        lead_speed = float(lead[k])
-        for i, (f, d) in enumerate(zip(vehicles, decisions, strict=True)):
-            x[k + 1, i], inputs[k, i] = f.advance(x[k, i], d.u_mps2, lead_speed, dt_s)
-            lead_speed = float(x[k, i, 1])
-            step_s[k, i] = d.solve_time_s
-            iters[k, i] = d.iterations
-            fb[k, i] = FALLBACK_CODES.index(d.fallback) if d.fallback in FALLBACK_CODES else 1
-            br[k, i] = d.br_error
-            status[k, i] = d.status
-            predicted = decisions[i - 1].predicted_u_mps2 if i > 0 else None
-            if predicted is not None and np.isfinite(predicted[0]):
-                pred[k, i] = abs(float(predicted[0]) - d.u_mps2)
-        if progress is not None:
-            progress(k + 1, total)
+    with cyclic_gc_paused():
+        for k in range(total):
+            ahead = Ahead(speed_mps=float(lead[k]), preview_mps=preview(lead, k, horizon + 1))
+            decisions: list[Decision] = []
+            for i, f in enumerate(vehicles):
+                behind = x[k, i + 1] if i + 1 < nf else None
+                d = f.decide(x[k, i].copy(), ahead, None if behind is None else behind.copy())
+                decisions.append(d)
+                speed = float(x[k, i, 1])
+                ahead = Ahead(speed_mps=speed, leader=d,
+                              preview_mps=d.plan_speed_mps if d.plan_speed_mps is not None
+                              else np.full(horizon + 1, speed))
+                if keep_plans and d.plan is not None:
+                    plans.append(d.plan)
+            lead_speed = float(lead[k])
+            for i, (f, d) in enumerate(zip(vehicles, decisions, strict=True)):
+                x[k + 1, i], inputs[k, i] = f.advance(x[k, i], d.u_mps2, lead_speed, dt_s)
+                lead_speed = float(x[k, i, 1])
+                step_s[k, i] = d.solve_time_s
+                iters[k, i] = d.iterations
+                fb[k, i] = FALLBACK_CODES.index(d.fallback) if d.fallback in FALLBACK_CODES else 1
+                br[k, i] = d.br_error
+                status[k, i] = d.status
+                predicted = decisions[i - 1].predicted_u_mps2 if i > 0 else None
+                if predicted is not None and np.isfinite(predicted[0]):
+                    pred[k, i] = abs(float(predicted[0]) - d.u_mps2)
+            if progress is not None:
+                progress(k + 1, total)
     lead_speeds = np.r_[lead[total], x[total, :-1, 1]]
     for i, f in enumerate(vehicles):
         x[total, i, 2] = f.final_accel(x[total, i], float(lead_speeds[i]))

@@ -20,7 +20,14 @@ from socialav.controllers import (
     VehicleParams,
 )
 from socialav.controllers.features import feature_values, residuals
-from socialav.controllers.idm import idm_acceleration, idm_equilibrium_gap, idm_step
+from socialav.controllers.idm import (
+    idm_acceleration,
+    idm_advance,
+    idm_equilibrium_gap,
+    idm_scalar_acceleration,
+    idm_scalar_advance,
+    idm_step,
+)
 from socialav.controllers.model import continuous_matrices
 
 MODEL = LongitudinalModel()
@@ -77,6 +84,25 @@ def test_idm_equilibrium_gap_gives_zero_acceleration() -> None:
     assert idm_equilibrium_gap(p, 0.0) == pytest.approx(3.0)
     # free road: a = a_max (1 - (v/v_s)^4)
     assert idm_acceleration(p, 1e6, 15.0, 15.0) == pytest.approx(2.0 * (1 - 0.5**4), rel=1e-6)
+
+
+def test_the_scalar_idm_is_the_array_idm() -> None:
+    """The loop's one-vehicle IDM (floats) against the array form, stops included."""
+    p = IDMParams(desired_speed_mps=25.0)
+    rng = np.random.default_rng(0)
+    gap = rng.uniform(0.5, 80.0, 400)
+    v = rng.uniform(0.0, 30.0, 400)
+    lead = rng.uniform(0.0, 30.0, 400)
+    acc = idm_acceleration(p, gap, v, lead)
+    g1, v1, a1 = idm_advance(gap, v, acc, lead, 0.1)
+    stops = 0
+    for i in range(400):
+        a_i = idm_scalar_acceleration(p, gap[i], v[i], lead[i])
+        assert a_i == pytest.approx(acc[i], abs=1e-12)
+        out = idm_scalar_advance(gap[i], v[i], a_i, lead[i], 0.1)
+        assert out == pytest.approx((g1[i], v1[i], a1[i]), abs=1e-12)
+        stops += out[1] == 0.0
+    assert stops > 10            # the stop-within-the-step rule is exercised
 
 
 def test_idm_step_never_reverses() -> None:

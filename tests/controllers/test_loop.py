@@ -36,7 +36,9 @@ def test_preview_is_the_future_with_the_last_value_held() -> None:
 
 
 def test_idm_chain_equals_a_vectorized_idm_integration() -> None:
-    """Three IDM followers in the loop against an independent batch integration (idm_step)."""
+    """Three IDM followers in the loop (scalar arithmetic) against an independent batch
+    integration (idm_step, numpy arrays): equal up to rounding (the two evaluate powers and
+    square roots differently), over 400 steps with a hard brake."""
     idm = IDMParams(desired_speed_mps=25.0)
     t = np.arange(400) * 0.1
     lead = np.clip(15.0 + 8.0 * np.sin(t / 6.0), 0.0, None)
@@ -48,11 +50,11 @@ def test_idm_chain_equals_a_vectorized_idm_integration() -> None:
     for k in range(lead.size - 1):
         leaders = np.r_[lead[k], v[:2]]
         g, v, a = idm_step(idm, g, v, leaders, 0.1)
-        assert np.array_equal(trace.gap_m[k + 1], g)
-        assert np.array_equal(trace.speed_mps[k + 1], v)
-        assert np.array_equal(trace.input_mps2[k], a)
+        np.testing.assert_allclose(trace.gap_m[k + 1], g, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(trace.speed_mps[k + 1], v, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(trace.input_mps2[k], a, rtol=0, atol=1e-9)
     final = idm_acceleration(idm, g, v, np.r_[lead[-1], v[:2]])
-    assert np.array_equal(trace.accel_mps2[-1], final)
+    np.testing.assert_allclose(trace.accel_mps2[-1], final, rtol=0, atol=1e-9)
     assert np.all(trace.gap_m > 0) and np.all(trace.speed_mps >= 0)
 
 
