@@ -252,20 +252,26 @@ class StackelbergController:
         sol = self._solve_from(pattern, av, hum, limit)
         if sol is None:
             return None, 1
+        return self._certified(sol, av, hum), sol.iterations
+
+    def _certified(self, sol: PieceSolution, av: AVInstant, hum: HumanInstant
+                   ) -> Candidate | None:
+        """A walk's result certified by a best response (``Certifier.piece``); None when the
+        certificate fails or disagrees with the piece's prediction."""
         av_states, br, pred = self.cert.piece(sol.maps, sol.u, hum, av)
         if br.status not in ("solved", "solved-soft"):
-            return None, sol.iterations
+            return None
         if float(np.max(np.abs(pred - br.u))) > WALK_ACCEPT_TOL:
             # The piece's prediction disagrees with the certified best response although the
             # plan satisfies the piece's region rows (seen on a few I-80 steps with d_H within
             # 1e-5 m of d_s; cause not yet understood). Reject the walk; the step goes on down
             # the ladder (fixed point, best iterate), which predicts from a verified piece.
             self.rejected_walks += 1
-            return None, sol.iterations
+            return None
         resume = sol.pattern if sol.next_piece is None else sol.next_piece
         return Candidate(u=sol.u, predicted_u_human=pred, av_states=av_states, certificate=br,
                          softened=sol.softened, resume=resume, on_kink=True,
-                         converged=sol.next_piece is None), sol.iterations
+                         converged=sol.next_piece is None)
 
     def _egoistic_hint(self) -> Pattern | None:
         """The pattern of this step's egoistic best response, shifted (the next step's hint),
@@ -449,22 +455,30 @@ class StackelbergController:
                           av: AVInstant, hum: HumanInstant) -> tuple[Candidate | None, int]:
         """A second walk, from ``start``: at most ALT_MAX_QPS piece QPs, then, if it is
         already cheaper than ``cand`` (the walk from ``first``), on to convergence. Returns
-        the candidate if it beats ``cand`` (else None) and the piece QPs solved."""
+        the candidate if it beats ``cand`` (else None) and the piece QPs solved. Only a walk
+        that beats ``cand`` at its piece's predicted cost is certified (a losing one is
+        dropped uncertified: where the prediction holds, which the certificate checks to
+        WALK_ACCEPT_TOL, it is the true cost)."""
         if start.normalized().key() == first.normalized().key():
             return None, 0          # an offset that moves no kink would walk the same way
-        alt, iterations = self._walk(start, av, hum, min(self.max_piece_iterations,
-                                                         ALT_MAX_QPS))
-        if alt is None:
+        sol = self._solve_from(start, av, hum, min(self.max_piece_iterations, ALT_MAX_QPS))
+        if sol is None:
+            return None, 1
+        iterations = sol.iterations
+        c_cand = self._cand_cost(av, cand)
+        if sol.cost >= c_cand:
             return None, iterations
-        c_alt = self._cand_cost(av, alt)
-        if c_alt >= self._cand_cost(av, cand):
-            return None, iterations
-        if not alt.converged:
-            more, it_m = self._walk(alt.resume, av, hum)
-            iterations += it_m
-            if more is not None and self._cand_cost(av, more) < c_alt:
-                alt = more
-        return alt, iterations
+        sols = [sol]
+        if sol.next_piece is not None:
+            more = self._solve_from(sol.next_piece, av, hum)
+            iterations += 1 if more is None else more.iterations
+            if more is not None and more.cost < sol.cost:
+                sols.insert(0, more)
+        for s in sols:              # the walk run on first; if it fails, where it was cut
+            alt = self._certified(s, av, hum)
+            if alt is not None:
+                return (alt if self._cand_cost(av, alt) < c_cand else None), iterations
+        return None, iterations
 
     def plan(self, av_state: np.ndarray, human_state: np.ndarray,
              pv_speed: np.ndarray) -> AVPlan:
@@ -488,7 +502,7 @@ class StackelbergController:
         Raises ValueError unless av_state and human_state have shape (3,) and pv_speed (N,),
         all finite.
         """
-        t0 = time.perf_counter()
+        t0 = (time.perf_counter(), time.thread_time())
         n = self.model.horizon
         av_x0 = np.asarray(av_state, dtype=float)
         h_x0 = np.asarray(human_state, dtype=float)
@@ -505,8 +519,8 @@ class StackelbergController:
                 return self._plan(av_x0, h_x0, pv, t0)
         return self._plan(av_x0, h_x0, pv, t0)
 
-    def _plan_egoistic(self, av: AVInstant, hum: HumanInstant, h_x0: np.ndarray, t0: float
-                       ) -> AVPlan | None:
+    def _plan_egoistic(self, av: AVInstant, hum: HumanInstant, h_x0: np.ndarray,
+                       t0: tuple[float, float]) -> AVPlan | None:
         """phi = 0: the bilevel cost is C_e alone, so the plan is the egoistic QP's optimum
         and the human's best response to it, one re-solve (no pieces; br_error 0 by
         construction). None when either QP fails (then the usual search and its ladder)."""
@@ -528,13 +542,16 @@ class StackelbergController:
         self.plans += 1
         return AVPlan(u_av=u, av_states=av_states, u_human=certificate.u.copy(),
                       human_states=human_states, status="solved", iterations=1,
-                      solve_time_s=time.perf_counter() - t0, br_error=0.0,
+                      solve_time_s=time.perf_counter() - t0[0], br_error=0.0,
                       fallback="soft-bounds" if soft else "",
                       cost=self.bilevel_cost(av.x0, av.pv, u, human_states[1:, 1]),
-                      certificate=certificate, rejected_walks=0)
+                      certificate=certificate, rejected_walks=0,
+                      cpu_time_s=time.thread_time() - t0[1])
 
-    def _plan(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray, t0: float) -> AVPlan:
-        """``plan`` on validated inputs (t0: when the call started)."""
+    def _plan(self, av_x0: np.ndarray, h_x0: np.ndarray, pv: np.ndarray,
+              t0: tuple[float, float]) -> AVPlan:
+        """``plan`` on validated inputs (t0: when the call started, wall and thread CPU
+        clocks)."""
         n = self.model.horizon
         rejected0 = self.rejected_walks
         self._step_ego = None
@@ -595,10 +612,10 @@ class StackelbergController:
             self._warm = WarmStart(pattern=None, on_kink=warm.on_kink, previous_u=u.copy(),
                                    shifted_steps=shifted, egoistic=self._egoistic_hint())
         human_states = self.model.predict(h_x0, u_h, np.maximum(av_states[:n, 1], 0.0))
-        elapsed = time.perf_counter() - t0
+        elapsed, cpu = time.perf_counter() - t0[0], time.thread_time() - t0[1]
         cost = self.bilevel_cost(av_x0, pv, u, human_states[1:, 1])
         self.plans += 1
         return AVPlan(u_av=u, av_states=av_states, u_human=u_h, human_states=human_states,
                       status=status, iterations=iterations, solve_time_s=elapsed,
                       br_error=br_error, fallback=fallback, cost=cost, certificate=certificate,
-                      rejected_walks=self.rejected_walks - rejected0)
+                      rejected_walks=self.rejected_walks - rejected0, cpu_time_s=cpu)
