@@ -39,7 +39,9 @@ class AVPlan:
     (stackelberg.py, ``bilevel.Certifier``). ``fallback`` is "" when the primary method
     succeeded, else the rung of the ladder used. ``certificate`` is that certified best
     response (a HumanPlan) when there is one. ``rejected_walks``: piece walks of this step
-    whose prediction its certificate rejected.
+    whose prediction its certificate rejected. ``solve_time_s`` is the call's wall time,
+    ``cpu_time_s`` the CPU time of its thread (time.thread_time): where the wall time is much
+    longer, the thread waited (another process, the host), it did not compute.
     """
 
     u_av: np.ndarray
@@ -54,6 +56,7 @@ class AVPlan:
     cost: float = float("nan")
     certificate: object | None = None
     rejected_walks: int = 0
+    cpu_time_s: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -237,7 +240,7 @@ class EgoisticController:
             raise ValueError("pv_speed (the PV's speed preview, N values) is required")
         x0 = np.asarray(av_state, dtype=float).reshape(3)
         pv = np.asarray(pv_speed, dtype=float)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         u, status, iters, softened = self.solve_inputs(x0, pv)
         n = self.model.horizon
         fallback = "soft-bounds" if softened else ""
@@ -249,4 +252,4 @@ class EgoisticController:
         return AVPlan(u_av=u, av_states=self.model.predict(x0, u, pv), u_human=np.full(n, np.nan),
                       human_states=np.full((n + 1, 3), np.nan), status=status,
                       iterations=iters, solve_time_s=elapsed, fallback=fallback,
-                      cost=self.qp.tracking_cost(x0, pv, u))
+                      cost=self.qp.tracking_cost(x0, pv, u), cpu_time_s=time.thread_time() - c0)

@@ -80,6 +80,7 @@ class Decision:
     status: str = "solved"
     fallback: str = ""
     solve_time_s: float = 0.0
+    cpu_time_s: float = math.nan                # the decision's thread CPU time, if measured
     iterations: int = 0
     br_error: float = math.nan
     plan_speed_mps: np.ndarray | None = None    # own planned speeds v[0..N], shared behind
@@ -156,7 +157,8 @@ class AVFollower(_LaggedVehicle):
         certificate = plan.certificate if isinstance(plan.certificate, HumanPlan) else None
         return Decision(
             u_mps2=float(plan.u_av[0]), status=plan.status, fallback=plan.fallback,
-            solve_time_s=plan.solve_time_s, iterations=plan.iterations, br_error=plan.br_error,
+            solve_time_s=plan.solve_time_s, cpu_time_s=plan.cpu_time_s,
+            iterations=plan.iterations, br_error=plan.br_error,
             plan_speed_mps=plan.av_states[:, 1], predicted_u_mps2=plan.u_human,
             certificate=certificate, certificate_for=self.human_params, plan=plan)
 
@@ -256,6 +258,7 @@ class Trace:
     status_by: np.ndarray           # (T, F) solver status strings
     prediction_error_by: np.ndarray  # (T, F) |leader's predicted u[0] - applied u[0]| (NaN: none)
     plans: list[AVPlan] = field(default_factory=list, repr=False)  # kept only if asked
+    step_cpu_s: np.ndarray | None = None  # (T, F) decision thread CPU time (NaN: not measured)
 
     @property
     def n_steps(self) -> int:
@@ -269,6 +272,14 @@ class Trace:
     @property
     def av_step_s(self) -> np.ndarray:
         return self.step_s[:, self.column("AV")]
+
+    @property
+    def av_step_cpu_s(self) -> np.ndarray:
+        """The AV's plan() thread CPU time per step (NaN where not measured): the part of
+        ``av_step_s`` it computed, without the time it waited for a CPU."""
+        if self.step_cpu_s is None:
+            return np.full(self.n_steps, np.nan)
+        return self.step_cpu_s[:, self.column("AV")]
 
     @property
     def human_step_s(self) -> np.ndarray:
@@ -336,6 +347,7 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
             else [f.equilibrium_state(float(lead[0])) for f in vehicles])
     inputs = np.zeros((total, nf))
     step_s = np.zeros((total, nf))
+    step_cpu = np.full((total, nf), np.nan)
     iters = np.zeros((total, nf), dtype=np.int64)
     fb = np.zeros((total, nf), dtype=np.int64)
     br = np.full((total, nf), np.nan)
@@ -361,6 +373,7 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
                 x[k + 1, i], inputs[k, i] = f.advance(x[k, i], d.u_mps2, lead_speed, dt_s)
                 lead_speed = float(x[k, i, 1])
                 step_s[k, i] = d.solve_time_s
+                step_cpu[k, i] = d.cpu_time_s
                 iters[k, i] = d.iterations
                 fb[k, i] = FALLBACK_CODES.index(d.fallback) if d.fallback in FALLBACK_CODES else 1
                 br[k, i] = d.br_error
@@ -382,7 +395,7 @@ def run_loop(profile: np.ndarray, followers: Sequence[tuple[str, Follower]], *,
                  gap_m=gap, speed_mps=x[:, :, 1].copy(), accel_mps2=x[:, :, 2].copy(),
                  position_m=pos, input_mps2=inputs, step_s=step_s, iterations_by=iters,
                  fallback_by=fb, br_error_by=br, status_by=status, prediction_error_by=pred,
-                 plans=plans)
+                 plans=plans, step_cpu_s=step_cpu)
 
 
 def platoon(av: AVController | Follower, hv0: HumanPlanner | Follower, idm: IDMParams, *,

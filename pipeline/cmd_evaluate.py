@@ -25,8 +25,10 @@ def _table(doc: dict) -> str:
         t = run["traffic"]
         lines.append(f"  {'traffic':8s} {t['mean_gap_m']:11.2f} {t['mean_time_headway_s']:11.3f}")
         br = s["max_br_error"]
+        cpu = s["max_step_cpu_ms"]
         lines.append(f"  solver: median {s['median_step_ms']:.2f} ms,"
-                     f" p99 {s['p99_step_ms']:.2f} ms,"
+                     f" p99 {s['p99_step_ms']:.2f} ms, max {s['max_step_ms']:.1f} ms"
+                     f"{'' if cpu is None else f' (CPU {cpu:.1f})'},"
                      f" fallbacks {s['fallbacks']}, max br_error "
                      f"{'n/a' if br is None else f'{br:.1e}'}")
         if run["rrd"]:

@@ -94,6 +94,8 @@ class RunResult:
 
     def solver_stats(self) -> dict[str, Any]:
         ms = self.trace.av_step_s * 1e3
+        cpu_ms = self.trace.av_step_cpu_s * 1e3
+        cpu_ok = cpu_ms[np.isfinite(cpu_ms)]
         br = self.trace.br_error
         finite = br[np.isfinite(br)]
         counts = np.bincount(self.trace.fallback, minlength=len(FALLBACK_CODES))
@@ -101,6 +103,9 @@ class RunResult:
             "median_step_ms": float(np.median(ms)),
             "p99_step_ms": float(np.percentile(ms, 99)),
             "max_step_ms": float(ms.max()),
+            # the plan's thread CPU time: a wall time far above it is a wait for a CPU
+            "p99_step_cpu_ms": float(np.percentile(cpu_ok, 99)) if cpu_ok.size else None,
+            "max_step_cpu_ms": float(cpu_ok.max()) if cpu_ok.size else None,
             "mean_iterations": float(self.trace.iterations.mean()),
             "fallbacks": int(np.count_nonzero(self.trace.fallback)),
             "fallbacks_by_kind": {FALLBACK_CODES[i] or "none": int(c)

@@ -87,3 +87,26 @@ def test_steps_caps_the_run_but_keeps_the_preview_of_the_whole_profile() -> None
     assert capped.n_steps == 20
     assert np.array_equal(capped.gap_m[:, 0], full.gap_m[:21, 0])
     assert capped.speed_mps[-1, 0] < 15.0 - 1e-3   # it already brakes for the slower leader
+
+
+def test_a_plan_reports_its_cpu_time_beside_its_wall_time() -> None:
+    """The AV's per-step thread CPU time (time.thread_time) is measured and never exceeds
+    the step's wall time; the IDM vehicles, which measure nothing, stay NaN. A thread that
+    sleeps inside the step (as if preempted) adds to the wall time only."""
+    import time
+
+    from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, StackelbergController
+
+    class Preempted(StackelbergController):
+        def _plan(self, *args, **kwargs):  # type: ignore[no-untyped-def]
+            time.sleep(0.02 if self.plans == 5 else 0.0)
+            return super()._plan(*args, **kwargs)
+
+    lead = np.r_[np.full(20, 12.0), np.linspace(12.0, 6.0, 20)]
+    av = Preempted(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0, speed_limit=15.0)
+    tr = simulate(lead, av, HumanPlanner(av.human_params, av.model), IDMParams())
+    wall, cpu = tr.av_step_s, tr.av_step_cpu_s
+    assert np.all(np.isfinite(cpu)) and np.all(cpu > 0)
+    assert np.all(cpu <= wall + 1e-4)
+    assert wall[5] >= 0.02 and cpu[5] < 0.015
+    assert np.all(np.isnan(tr.step_cpu_s[:, tr.column("HV1")]))
