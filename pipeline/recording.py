@@ -44,8 +44,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.components import LineStrip2DBatch
 
 from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, VEHICLE_LENGTH_M, VEHICLES
 from .runs import RunResult
@@ -84,6 +86,18 @@ def _series(rec: rr.RecordingStream, path: str, t: np.ndarray, values: np.ndarra
         return
     rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
                      columns=rr.Scalars.columns(scalars=values[ok]))
+
+
+def _strips(points: np.ndarray) -> pa.Array:
+    """Strips of equal length (n, k, 2) as Rerun's LineStrip2D Arrow array, built from their
+    offsets at once (the SDK's numpy path walks the strips in Python: about 20 ms a run for
+    the road's lane marks)."""
+    n, k = points.shape[0], points.shape[1]
+    dt = LineStrip2DBatch._ARROW_DATATYPE
+    inner = pa.FixedSizeListArray.from_arrays(
+        pa.array(np.ascontiguousarray(points, dtype=np.float32).reshape(-1)), type=dt.value_type)
+    return pa.ListArray.from_arrays(pa.array(np.arange(0, k * n + 1, k, dtype=np.int32)),
+                                    inner, type=dt)
 
 
 def _log10(values: np.ndarray) -> np.ndarray:
@@ -270,7 +284,7 @@ def _log_plans(rec: rr.RecordingStream, result: RunResult) -> None:
             continue
         strips = np.stack([np.broadcast_to(x, speeds[ok].shape), -speeds[ok]], axis=-1)
         rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
-                         columns=rr.LineStrips2D.columns(strips=strips))
+                         columns=rr.LineStrips2D.columns(strips=_strips(strips)))
     _log_plan_legend(rec, result)
     # What HV0 really did over the same horizon (shorter near the end of the run).
     actual = _horizon_rows(tr.speed_mps[:, tr.column("HV0")], rows, n)
@@ -320,7 +334,7 @@ def _log_road(rec: rr.RecordingStream, result: RunResult) -> None:
     rec.log("road/vehicles", rr.LineStrips2D.from_fields(radii=r, show_labels=True,
                                                          draw_order=5.0), static=True)
     rec.send_columns("road/vehicles", indexes=[rr.TimeColumn(TIMELINE, duration=tr.t_s)],
-                     columns=rr.LineStrips2D.columns(strips=strips, labels=list(names),
+                     columns=rr.LineStrips2D.columns(strips=_strips(strips), labels=list(names),
                                                      colors=colors).partition(lengths))
     # Lane marks fixed to the road: they stream backwards at the AV's speed.
     av_x = np.where(np.isfinite(av[:, 0]), av[:, 0], 0.0)
@@ -335,7 +349,7 @@ def _log_road(rec: rr.RecordingStream, result: RunResult) -> None:
     rec.log("road/marks", rr.LineStrips2D.from_fields(colors=[(120, 120, 120)], radii=0.15,
                                                       draw_order=1.0), static=True)
     rec.send_columns("road/marks", indexes=[rr.TimeColumn(TIMELINE, duration=tr.t_s)],
-                     columns=rr.LineStrips2D.columns(strips=segs)
+                     columns=rr.LineStrips2D.columns(strips=_strips(segs))
                      .partition(np.full(rel.shape[0], count)))
     rec.log("road/lanes", rr.LineStrips2D(
         [[[-ROAD_BEHIND_M, -e], [ROAD_AHEAD_M, -e]], [[-ROAD_BEHIND_M, 3 * e],
