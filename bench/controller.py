@@ -14,8 +14,8 @@ Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--b
    prediction, re-solve of the human's QP, the egoistic screen's unpolished DAQP solve,
    rest; "piece maps" includes building a piece's pattern-only part when the cache misses,
    whose hit share is printed), the KKT check against the re-solve it replaces on the same
-   plans (time and agreement), and the re-solve's DAQP warm start (the predicting piece's
-   working set) against a cold start on the same calls;
+   plans (time and agreement), and the re-solve's DAQP starts on the same calls (the last
+   plan's working set, the predicting piece's pattern, cold);
 3. optimality on ``--baseline`` states of the pi/4 commute trace: the bilevel cost (eq. 7,
    exact best response) of our in-loop plan against nested SLSQP (Sadigh et al. 2016: SLSQP on
    u_AV, the human re-solved in every evaluation) started from the egoistic plan and from our
@@ -184,12 +184,12 @@ def breakdown(profiles: dict[str, np.ndarray]) -> None:
 def certificate_check(name: str, pv: np.ndarray, steps: int = 400) -> None:
     """On the first ``steps`` plans of a run: the KKT check of each plan's certified
     prediction against the re-solve it replaces (CPU time, agreement of u_H), and the
-    re-solve's DAQP warm start (the piece's pattern) against a cold start."""
+    re-solve's DAQP starts: the last plan's working set (the workspace's own, qp.DaqpWorkspace),
+    the piece's pattern, and a cold start (the workspace reset)."""
     tr, ctrl, _ = run(pv, PHI, "daqp", keep_plans=True)
     human = ctrl.human
-    times: dict[str, list[float]] = {"kkt": [], "warm": [], "cold": []}
-    warm_it: list[int] = []
-    cold_it: list[int] = []
+    times: dict[str, list[float]] = {"kkt": [], "last": [], "warm": [], "cold": []}
+    its: dict[str, list[int]] = {"last": [], "warm": [], "cold": []}
     diff: list[float] = []
     for k, plan in enumerate(tr.plans[:steps]):
         cert = plan.certificate
@@ -201,18 +201,21 @@ def certificate_check(name: str, pv: np.ndarray, steps: int = 400) -> None:
         human.check_kkt(h_x0, lead, plan.u_human, cert.duals)
         times["kkt"].append(time.process_time() - t0)
         guess = ctrl.pieces.pattern_of(cert.duals).side
-        for active, key, its in ((guess, "warm", warm_it), (None, "cold", cold_it)):
+        for active, key in ((None, "last"), (guess, "warm"), (None, "cold")):
+            if key == "cold":
+                human.reset()
             t0 = time.process_time()
             out = human.plan(h_x0, lead, active)
             times[key].append(time.process_time() - t0)
-            its.append(out.iterations)
+            its[key].append(out.iterations)
         diff.append(float(np.max(np.abs(out.u - cert.u))))
     med = {k: np.median(v) * 1e6 for k, v in times.items()}
+    it = {k: np.median(v) for k, v in its.items()}
     print(f"{name}: on {len(diff)} plans, the KKT check of the prediction {med['kkt']:.0f} us "
-          f"against a re-solve (DAQP + exact polish) from the piece's pattern {med['warm']:.0f} "
-          f"us ({np.median(warm_it):.0f} DAQP iterations) or cold {med['cold']:.0f} us "
-          f"({np.median(cold_it):.0f}); certificate vs cold re-solve: max |du_H| "
-          f"{max(diff):.1e} m/s^2")
+          f"against a re-solve (DAQP + exact polish) from the last plan's working set "
+          f"{med['last']:.0f} us ({it['last']:.0f} DAQP iterations), from the piece's pattern "
+          f"{med['warm']:.0f} us ({it['warm']:.0f}) or cold {med['cold']:.0f} us "
+          f"({it['cold']:.0f}); certificate vs cold re-solve: max |du_H| {max(diff):.1e} m/s^2")
 
 
 def exact_cost(ctrl: StackelbergController, human: HumanPlanner, av_x0: np.ndarray,

@@ -67,6 +67,7 @@ class KKTCheck:
     az: np.ndarray
     stationarity: np.ndarray
     residual: float
+    constant_cost: float = float("nan")     # the cost's constant (HumanQP.vectors_and_constant)
 
     @property
     def scale(self) -> float:
@@ -191,6 +192,13 @@ class HumanQP:
     def vectors(self, x0: np.ndarray, lead_speed: np.ndarray
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """q, l, u for the human state x0 and the AV speeds lead_speed = v_AV[0..N] (N+1,)."""
+        q, lo, hi, _ = self.vectors_and_constant(x0, lead_speed)
+        return q, lo, hi
+
+    def vectors_and_constant(self, x0: np.ndarray, lead_speed: np.ndarray
+                             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``vectors`` and the cost's constant term (sum_j w_j c_j'c_j over the squared
+        features, ``residual_constants``) from one free response."""
         n = self.horizon
         rows = self.rows
         p = self.params
@@ -207,11 +215,10 @@ class HumanQP:
         lo[rows.gap] = p.standstill_gap_m - free[:, 0]
         lo[rows.speed] = p.v_min_mps - free[:, 1]
         hi[rows.speed] = p.speed_limit_mps - free[:, 1]
-        return q, lo, hi
+        return q, lo, hi, self._constant(c)
 
-    def constant_cost(self, x0: np.ndarray, lead_speed: np.ndarray) -> float:
+    def _constant(self, c: np.ndarray) -> float:
         w = self.params.weights.as_array()
-        c = self.residual_constants(x0, lead_speed)
         return float(sum(w[j] * c[j] @ c[j] for j in np.flatnonzero(SQUARED)))
 
 
@@ -316,7 +323,7 @@ class HumanPlanner:
         them (within rounding) is its optimum: a certificate without a re-solve."""
         x0 = np.asarray(human_state, dtype=float).reshape(3)
         lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)   # as plan()
-        q, lo, hi = self.qp.vectors(x0, lead)
+        q, lo, hi, constant = self.qp.vectors_and_constant(x0, lead)
         rows = self.qp.rows
         z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + lo[rows.slack_up])])
         a, y = self.qp.A, duals
@@ -333,7 +340,7 @@ class HumanPlanner:
                               np.where((y < 0) & np.isfinite(lo), -y * (az - lo), 0.0))
         residual = max(float(np.abs(stat).max()), primal, sign, float(np.abs(comp).max()))
         return KKTCheck(x0=x0, lead=lead, z=z, y=y, q=q, lo=lo, hi=hi, az=az,
-                        stationarity=stat, residual=residual)
+                        stationarity=stat, residual=residual, constant_cost=constant)
 
     def plan_at(self, check: KKTCheck, u: np.ndarray, elapsed_s: float) -> HumanPlan:
         """The HumanPlan of inputs u whose KKT conditions ``check`` verified (status "solved",
@@ -341,8 +348,7 @@ class HumanPlanner:
         n = self.model.horizon
         rows = self.qp.rows
         z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + check.lo[rows.slack_up])])
-        cost = float(0.5 * z @ self.qp.P @ z + check.q @ z
-                     + self.qp.constant_cost(check.x0, check.lead))
+        cost = float(0.5 * z @ self.qp.P @ z + check.q @ z + check.constant_cost)
         return HumanPlan(u=u.copy(), states=self.model.predict(check.x0, u, check.lead[:n]),
                          status="solved", solve_time_s=elapsed_s, iterations=0, cost=cost,
                          kkt_residual=check.residual, duals=check.y)
@@ -359,13 +365,13 @@ class HumanPlanner:
         x0 = np.asarray(human_state, dtype=float).reshape(3)
         n = self.model.horizon
         lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)
-        q, lo, hi = self.qp.vectors(x0, lead)
+        q, lo, hi, constant = self.qp.vectors_and_constant(x0, lead)
         res = self._daqp(self._daqp_screen, q, lo, hi, active_guess)
         if not res.ok:
             return self.plan(human_state, lead_speed)
         z = res.x
         u = z[self.qp.rows.z_u]
-        cost = float(0.5 * z @ self.qp.P @ z + q @ z + self.qp.constant_cost(x0, lead))
+        cost = float(0.5 * z @ self.qp.P @ z + q @ z + constant)
         return HumanPlan(u=u.copy(), states=self.model.predict(x0, u, lead[:n]),
                          status="solved", solve_time_s=time.perf_counter() - t0,
                          iterations=res.iterations, cost=cost, duals=res.y)
@@ -393,7 +399,7 @@ class HumanPlanner:
         # A plan's soft speed bound can dip a hair below zero; a vehicle ahead never reverses.
         lead = np.maximum(lead, 0.0)
         t0 = time.perf_counter()
-        q, lo, hi = self.qp.vectors(x0, lead)
+        q, lo, hi, constant = self.qp.vectors_and_constant(x0, lead)
         if self.backend != "cvxpy":
             if self._solver is not None:
                 res, _ = self._solver.solve(q, lo, hi)
@@ -441,7 +447,7 @@ class HumanPlanner:
         elapsed = time.perf_counter() - t0
         u = z[self.qp.rows.z_u]
         states = self.model.predict(x0, u, lead[:n])
-        cost = float(0.5 * z @ self.qp.P @ z + q @ z + self.qp.constant_cost(x0, lead))
+        cost = float(0.5 * z @ self.qp.P @ z + q @ z + constant)
         kkt = qp.kkt_residual(self.qp.P, q, self.qp.A, lo, hi, z, y) if np.all(
             np.isfinite(y)) else float("nan")
         return HumanPlan(u=u.copy(), states=states, status=status, solve_time_s=elapsed,
