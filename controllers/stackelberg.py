@@ -33,8 +33,9 @@ affine inequalities in u):
   the step after a probe won, from the pattern delayed by one of PROBE_DELAYS (the better
   optima at cruise keep the kinks a few steps later; after a loss the next delay in turn).
   These second walks stop after ALT_MAX_QPS piece QPs unless they are already cheaper, then
-  run to convergence. A screen (``_egoistic_may_win``, every SCREEN_STEPS steps: the egoistic
-  plan's cost, or its piece optimum's cost where that optimum lies inside its region)
+  run to convergence; one is certified only when its piece's predicted cost wins. A screen
+  (``_egoistic_may_win``, every SCREEN_STEPS steps: the egoistic plan's cost, or its piece
+  optimum's cost where that optimum lies inside its region)
   decides whether the search also runs from the egoistic plan (always when the warm search
   fails); the cheapest certified plan is kept. The screen takes the egoistic plan's best
   response from a walk piece whose region holds it (KKT-certified) or from DAQP without the
