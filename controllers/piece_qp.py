@@ -29,6 +29,7 @@ only makes DAQP's Hessian definite.
 from __future__ import annotations
 
 import warnings
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Literal, Protocol
 
@@ -45,6 +46,7 @@ SOFT_CURVATURE = 1e-6    # on the l1 slacks t (DAQP needs a definite Hessian)
 PRIMAL_TOL = 1e-10       # DAQP primal tolerance on the (unit-norm) region rows
 OSQP_EPS = 1e-7          # OSQP tolerances before the exact polish
 BIG = 1e4                # |R u| <= ||u||_2 <= 22 for unit rows: a bound past BIG is infinite
+WORKSPACES = 64          # DAQP workspaces kept per controller, one per piece (about 100 KB each)
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,13 @@ class DaqpPieceQP:
         self._av_lo = self._av_hi = np.zeros(0)
         # a fixed H without region rows (the egoistic QP): DAQP's workspace, set up once
         self._fixed: tuple[np.ndarray, qp.DaqpWorkspace] | None = None
+        # a piece's H and region rows are its pattern's (the same read-only arrays while
+        # pieces.py and bilevel.py cache them): a piece solved a second time gets a DAQP
+        # workspace (H factorized and the rows transformed once); least recently used
+        # dropped, keyed by the arrays' identity (kept, so an id is not reused meanwhile)
+        self._pieces: OrderedDict[
+            tuple[int, int], tuple[np.ndarray, np.ndarray, qp.DaqpWorkspace | None]] = \
+            OrderedDict()
 
     def solve(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray, r: np.ndarray,
               r_lo: np.ndarray, r_hi: np.ndarray) -> qp.QPResult:
@@ -158,20 +167,47 @@ class DaqpPieceQP:
         n_all = lo.shape[0] + m
         guess = self._prev[i] if i < len(self._prev) and self._prev[i].shape[0] == n_all \
             else None
+        key = (id(cost.h), id(r))
+        kept = self._pieces.get(key)
+        if kept is not None and kept[0] is cost.h and kept[1] is r:
+            self._pieces.move_to_end(key)
+            ws = kept[2]
+            if ws is None:          # the second solve of this piece: from now on in a workspace
+                ws = qp.DaqpWorkspace(cost.h.copy(), np.vstack([self.g, r]), PRIMAL_TOL,
+                                      n_simple=self.n, copy=False)
+                self._pieces[key] = (cost.h, r, ws)
+            # the same start as a one-shot solve (the guess, else cold): the workspace saves
+            # the setup only. Starting from the piece's own last working set instead (often
+            # many steps old) raised stop-and-go's p99 (issue 12 note)
+            res = ws.solve(cost.q, np.concatenate([self._av_lo, r_lo]),
+                           np.concatenate([self._av_hi, r_hi]),
+                           np.zeros(n_all, dtype=np.int8) if guess is None else guess)
+        else:
+            res = self._solve_once(cost, r, r_lo, r_hi, guess)
+            if not cost.h.flags.writeable and not r.flags.writeable:
+                self._pieces[key] = (cost.h, r, None)
+                if len(self._pieces) > WORKSPACES:
+                    self._pieces.popitem(last=False)
+        self._cur.append(side_of(res.y) if res.ok else np.zeros(0, dtype=np.int8))
+        return res
+
+    def _solve_once(self, cost: PieceCost, r: np.ndarray, r_lo: np.ndarray, r_hi: np.ndarray,
+                    guess: np.ndarray | None) -> qp.QPResult:
+        """A piece QP in one ``daqp.solve`` (its data set up for this call only)."""
+        m = r.shape[0]
+        n_all = self._av_lo.shape[0] + m
         if m == self._a_full.shape[0] - self.g.shape[0]:
             a = self._a_full
             a[self.g.shape[0]:] = r
         else:
             a = np.vstack([self.g, r]) if m else self._g
         h = cost.h if cost.h.flags.writeable else cost.h.copy()   # DAQP wants writable
-        res = qp.daqp_solve(
+        return qp.daqp_solve(
             h, np.ascontiguousarray(cost.q, dtype=float), a,
             np.concatenate([self._av_lo, np.maximum(r_lo, -qp.DAQP_INF)]),
             np.concatenate([self._av_hi, np.minimum(r_hi, qp.DAQP_INF)]),
             np.zeros(n_all, dtype=np.int32) if guess is None else qp.daqp_sense(guess),
             PRIMAL_TOL)
-        self._cur.append(side_of(res.y) if res.ok else np.zeros(0, dtype=np.int8))
-        return res
 
     def _solve_fixed(self, cost: PieceCost) -> qp.QPResult:
         """A region-free QP whose H does not change (``PieceCost.fixed``) in its workspace:
@@ -193,6 +229,9 @@ class DaqpPieceQP:
         self._step_lo, self._prev, self._cur = None, [], []
         if self._fixed is not None:
             self._fixed[1].reset()
+        for _, _, ws in self._pieces.values():
+            if ws is not None:
+                ws.reset()
 
 
 def side_of(y: np.ndarray) -> np.ndarray:

@@ -213,9 +213,10 @@ class DaqpWorkspace:
     (filled in place); a copy or a pickle of the workspace starts cold."""
 
     def __init__(self, h: np.ndarray, a: np.ndarray, primal_tol: float,
-                 n_simple: int = 0) -> None:
-        self._h = np.array(h, dtype=float, order="C")
-        self._a = np.array(a, dtype=float, order="C")
+                 n_simple: int = 0, copy: bool = True) -> None:
+        # copy=False: the caller hands over H and A (C-contiguous, writable, not used again)
+        self._h = np.array(h, dtype=float, order="C", copy=copy or None)
+        self._a = np.array(a, dtype=float, order="C", copy=copy or None)
         m = n_simple + self._a.shape[0]
         self.n_simple = n_simple
         self._f = np.zeros(self._h.shape[0])

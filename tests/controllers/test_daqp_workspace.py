@@ -82,3 +82,39 @@ def test_an_infeasible_problem_is_reported_and_the_workspace_recovers() -> None:
         assert res.ok and np.max(np.abs(res.x - ref.x)) < 1e-4
         lo2[0] = hi2[0] = lo2[-1] = hi2[-1] = 1.0
         assert ws.solve(f, lo2, hi2).status == "infeasible"
+
+
+def test_a_piece_solved_again_reuses_its_setup_and_gets_the_same_optimum() -> None:
+    """DaqpPieceQP keeps a workspace for a piece (read-only H and region rows, as the piece
+    caches hand them) from its second solve on; every solve equals a cold solve of the whole
+    QP [u; G u; R u] (solve_dense) and OSQP's polished answer."""
+    from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, StackelbergController
+    from socialav.controllers.piece_qp import PieceCost, make_piece_solver
+
+    ctrl = StackelbergController(weights=DEFAULT_HUMAN_WEIGHTS, svo=np.pi / 4, tau_h=1.0,
+                                 speed_limit=30.0)
+    g, n = ctrl.avqp.G, ctrl.model.horizon
+    rng = np.random.default_rng(6)
+    vh = 0.05 * rng.normal(size=(n, n))
+    h = ctrl.avqp.H + vh.T @ vh
+    r = rng.normal(size=(3 * n, n))
+    r /= np.linalg.norm(r, axis=1, keepdims=True)
+    h.setflags(write=False)
+    r.setflags(write=False)
+    daqp_qp = make_piece_solver("daqp", g, n, ctrl.params.soft_bound_weight)
+    osqp_qp = make_piece_solver("osqp", g, n, ctrl.params.soft_bound_weight)
+    for step in range(6):
+        av = ctrl.avqp.instant(np.array([20.0 + step, 12.0, 0.0]), np.full(n, 12.0 + 0.3 * step))
+        q = av.q + rng.normal(size=n)
+        r_lo, r_hi = -rng.uniform(0.5, 2.0, 3 * n), rng.uniform(0.5, 2.0, 3 * n)
+        cost = PieceCost(h=h, q=q, w=np.zeros((0, n)))
+        res = daqp_qp.solve(cost, av.lo.copy(), av.hi, r, r_lo, r_hi)
+        ref = qp.solve_dense(h, q, np.vstack([g, r]), np.r_[av.lo, r_lo], np.r_[av.hi, r_hi],
+                             n_simple=n, primal_tol=1e-10)
+        other = osqp_qp.solve(cost, av.lo.copy(), av.hi, r, r_lo, r_hi)
+        assert res.ok and ref.ok and other.ok, step
+        assert np.max(np.abs(res.x - ref.x)) < 1e-9, step
+        assert np.max(np.abs(res.y - ref.y)) < 1e-8, step
+        assert np.max(np.abs(res.x - other.x)) < 1e-6, step
+    kept = [ws for _, _, ws in daqp_qp._pieces.values()]   # type: ignore[attr-defined]
+    assert len(kept) == 1 and kept[0] is not None
