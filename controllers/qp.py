@@ -192,10 +192,15 @@ def daqp_solve(h: np.ndarray, f: np.ndarray, a: np.ndarray, lo: np.ndarray, hi: 
     import daqp
 
     x, _, flag, info = daqp.solve(h, f, a, hi, lo, sense, eps_prox=0.0, primal_tol=primal_tol)
+    return daqp_result(x, flag, info)
+
+
+def daqp_result(x: np.ndarray, flag: int, info: dict[str, Any]) -> QPResult:
+    """A DAQP answer as a QPResult (copies: ``daqp.Model`` reuses its output buffers)."""
     # exitflag 2 is DAQP's "soft optimal": optimal only with some soft rows violated, so it is
     # not "solved" (a caller that asked for soft rows accepts SOFT_OPTIMAL explicitly)
     status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
-    return QPResult(x=np.asarray(x, dtype=float), y=np.asarray(info["lam"], dtype=float),
+    return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
                     status=status, iterations=int(info["iterations"]), polished=False)
 
 
@@ -262,10 +267,9 @@ class DaqpWorkspace:
             model.update(f=self._f, bupper=self._hi, blower=self._lo,
                          sense=self._sense if given else None)
         x, _, flag, info = model.solve()
-        status = {1: "solved", 2: SOFT_OPTIMAL, -1: "infeasible"}.get(int(flag), f"daqp-{flag}")
-        self._cold = status != "solved"     # a failed solve's working set is not reused
-        return QPResult(x=np.array(x, dtype=float), y=np.array(info["lam"], dtype=float),
-                        status=status, iterations=int(info["iterations"]), polished=False)
+        res = daqp_result(x, flag, info)
+        self._cold = not res.ok             # a failed solve's working set is not reused
+        return res
 
 
 def equality_kkt(p: np.ndarray, q: np.ndarray, a_w: np.ndarray, b_w: np.ndarray
