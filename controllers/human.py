@@ -139,6 +139,10 @@ class HumanQP:
     # stack [2 w_j R_j] (rows: feature j, step k) and c's squared rows flattened
     _q_stack: np.ndarray = field(init=False, repr=False)
     _e: np.ndarray = field(init=False, repr=False)       # residual_matrix(tau_H)
+    # ``vectors_and_constant`` as one product: [q (2N); lo (4N); the speed rows' hi (N); c's
+    # squared rows (3N)] = _affine @ [x0; lead (N+1); 1], and w_j repeated over c's rows
+    _affine: np.ndarray = field(init=False, repr=False)
+    _w_sq: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n = self.model.horizon
@@ -164,6 +168,16 @@ class HumanQP:
                             ("_e", residual_matrix(self.params.tau_h_s))):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
+        # the stack is affine in [x0 (3); lead (N+1); 1]: its matrix from the direct form at
+        # the unit vectors (exact up to rounding)
+        base = self._stack_direct(np.zeros(3), np.zeros(n + 1))
+        cols = [self._stack_direct(e[:3], e[3:]) - base for e in np.eye(n + 4)]
+        affine = np.column_stack(cols + [base])
+        affine.setflags(write=False)
+        object.__setattr__(self, "_affine", affine)
+        w_sq = np.repeat(w[SQUARED], n)
+        w_sq.setflags(write=False)
+        object.__setattr__(self, "_w_sq", w_sq)
 
     @property
     def horizon(self) -> int:
@@ -198,7 +212,20 @@ class HumanQP:
     def vectors_and_constant(self, x0: np.ndarray, lead_speed: np.ndarray
                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """``vectors`` and the cost's constant term (sum_j w_j c_j'c_j over the squared
-        features, ``residual_constants``) from one free response."""
+        features, ``residual_constants``), all affine in (x0, lead_speed) but the constant:
+        one matrix-vector product (the direct form, ``_stack_direct``, took 4x as long)."""
+        n = self.horizon
+        if lead_speed.shape != (n + 1,):
+            raise ValueError(f"lead_speed must have shape ({n + 1},), got {lead_speed.shape}")
+        v = self._affine @ np.concatenate([x0, lead_speed, [1.0]])
+        hi = np.full(4 * n, np.inf)
+        hi[3 * n:] = v[6 * n:7 * n]
+        c_sq = v[7 * n:]
+        return v[:2 * n], v[2 * n:6 * n], hi, float(self._w_sq @ (c_sq * c_sq))
+
+    def _stack_direct(self, x0: np.ndarray, lead_speed: np.ndarray) -> np.ndarray:
+        """[q (2N); lo (4N); the speed rows' hi (N); c's squared rows flattened (3N)] from
+        the free response (the definition ``_affine`` is built from)."""
         n = self.horizon
         rows = self.rows
         p = self.params
@@ -209,17 +236,12 @@ class HumanQP:
         q[rows.z_u] = self._q_stack.T @ c[SQUARED].ravel()
         q[rows.z_s] = w[ABS_FEATURE]
         lo = np.empty(rows.count)
-        hi = np.full(rows.count, np.inf)
         lo[rows.slack_up] = c[ABS_FEATURE]
         lo[rows.slack_dn] = -c[ABS_FEATURE]
         lo[rows.gap] = p.standstill_gap_m - free[:, 0]
         lo[rows.speed] = p.v_min_mps - free[:, 1]
-        hi[rows.speed] = p.speed_limit_mps - free[:, 1]
-        return q, lo, hi, self._constant(c)
-
-    def _constant(self, c: np.ndarray) -> float:
-        w = self.params.weights.as_array()
-        return float(sum(w[j] * c[j] @ c[j] for j in np.flatnonzero(SQUARED)))
+        hi_speed = p.speed_limit_mps - free[:, 1]
+        return np.concatenate([q, lo, hi_speed, c[SQUARED].ravel()])
 
 
 Backend = Literal["daqp", "osqp", "cvxpy"]
@@ -324,21 +346,23 @@ class HumanPlanner:
         x0 = np.asarray(human_state, dtype=float).reshape(3)
         lead = np.maximum(np.asarray(lead_speed, dtype=float), 0.0)   # as plan()
         q, lo, hi, constant = self.qp.vectors_and_constant(x0, lead)
-        rows = self.qp.rows
-        z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + lo[rows.slack_up])])
+        n = self.model.horizon
+        z = np.concatenate([u, np.abs(self.qp.R[ABS_FEATURE] @ u + lo[:n])])
         a, y = self.qp.A, duals
         az = a @ z
         stat = self.qp.P @ z + q + a.T @ y
-        primal = float(np.maximum(np.maximum(lo - az, az - hi), 0.0).max(initial=0.0))
-        sign = float(np.maximum(np.where(np.isfinite(hi), 0.0, y), 0.0).max(initial=0.0))
-        sign = max(sign, float(np.maximum(np.where(np.isfinite(lo), 0.0, -y), 0.0)
-                               .max(initial=0.0)))
-        # complementarity on the finite bounds (a multiplier on an infinite one is a sign
-        # error, counted above)
-        with np.errstate(invalid="ignore"):
-            comp = np.maximum(np.where((y > 0) & np.isfinite(hi), y * (hi - az), 0.0),
-                              np.where((y < 0) & np.isfinite(lo), -y * (az - lo), 0.0))
-        residual = max(float(np.abs(stat).max()), primal, sign, float(np.abs(comp).max()))
+        # every lower bound is finite, the upper ones only on the speed rows (3N on;
+        # vectors_and_constant): a multiplier y > 0 elsewhere is a sign violation, and
+        # complementarity is checked on y < 0 at lo and y > 0 at the speed rows' hi
+        sp = slice(3 * n, 4 * n)
+        az_sp, y_sp = az[sp], y[sp]
+        primal = max(float((lo - az).max()), float((az_sp - hi[sp]).max()), 0.0)
+        sign = max(float(y[:3 * n].max()), 0.0)
+        comp = max(float(np.abs(np.minimum(y, 0.0) * (az - lo)).max()),
+                   float(np.abs(np.maximum(y_sp, 0.0) * (hi[sp] - az_sp)).max()))
+        residual = max(float(np.abs(stat).max()), primal, sign, comp)
+        if not np.isfinite(residual):       # NaN never certifies
+            residual = float("inf")
         return KKTCheck(x0=x0, lead=lead, z=z, y=y, q=q, lo=lo, hi=hi, az=az,
                         stationarity=stat, residual=residual, constant_cost=constant)
 

@@ -77,6 +77,11 @@ class PieceForm:
     hi: np.ndarray
     speed_rows: np.ndarray
     flat: np.ndarray      # rows constant in u (R's row zero, norm 1): ``region`` decides them
+    # ``duals``: the human rows' multipliers apart from the eliminated ones (-w_rd on a single
+    # active slack row), the biactive rows' count, and the rows of the other eliminated ones
+    dual_base: np.ndarray
+    n_bi: int
+    mu_rows: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -325,12 +330,20 @@ class BestResponsePieces:
         inactive[idx] = False
         speed_rows = np.flatnonzero(inactive[2 * n:])     # inactive speed rows (k)
         r /= norm[:, None]                     # unit rows
-        for a in (x_u, mu_u, vh_u, r, norm, lo, hi):
+        # the multipliers' layout (``duals``): E_all's gap and speed rows k are the human
+        # rows N + k on (HumanRows: gap from 2N, speed from 3N)
+        dual_base = np.zeros(rows.count)
+        dual_base[:n][up1] = -self._w_rd
+        dual_base[n:2 * n][(side[rows.slack_dn] == AT_LOWER) & ~bi] = -self._w_rd
+        n_bi = int(bi.sum())
+        mu_rows = idx[n_bi:] + n
+        for a in (x_u, mu_u, vh_u, r, norm, lo, hi, dual_base, mu_rows):
             a.setflags(write=False)
         return PieceForm(pattern=pattern, idx=idx, chol=chol, X=x_u, M=mu_u, Vh=vh_u,
                          e_idx=e_idx, pinv_idx=pinv_idx,
                          sigma_term=sigma_term, b_sel=b_sel, R=r, norm=norm,
-                         lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat))
+                         lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat),
+                         dual_base=dual_base, n_bi=n_bi, mu_rows=mu_rows)
 
     def _instant_terms(self, at: HumanInstant) -> _InstantTerms:
         """The pattern-free terms of an instant's pieces, once per instant."""
@@ -352,13 +365,22 @@ class BestResponsePieces:
         ``HumanRows`` order): the eliminated rows' mu = mu0 + M u, the slack rows' from the
         slack's stationarity w_rd + y_up + y_dn = 0 (one active row carries -w_rd; both
         active: y_dn - y_up = mu, the biactive multiplier), zero on inactive rows."""
+        mu = maps.mu0 + maps.M @ u
+        w = self._w_rd
+        form = maps.form
+        if form is not None:            # the layout kept with the piece's form
+            n, nb = self.rows.horizon, form.n_bi
+            y = form.dual_base.copy()
+            k_bi = form.idx[:nb]
+            y[k_bi] = (-w - mu[:nb]) / 2.0
+            y[n + k_bi] = (mu[:nb] - w) / 2.0
+            y[form.mu_rows] = mu[nb:]
+            return y
         rows = self.rows
         pattern = maps.pattern
         bi, gap = pattern.biactive, pattern.gap_active
         v_act = pattern.speed_side != INACTIVE
-        mu = maps.mu0 + maps.M @ u
         nb, ng = int(bi.sum()), int(gap.sum())
-        w = self._w_rd
         y = np.zeros(rows.count)
         y_up, y_dn = y[rows.slack_up], y[rows.slack_dn]        # views
         y_up[pattern.slack_up] = -w

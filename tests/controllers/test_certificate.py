@@ -114,3 +114,81 @@ def test_plans_count_their_kkt_certificates_and_reset_clears_the_counts() -> Non
     assert counts["kkt"] > 0
     ctrl.reset()
     assert ctrl.certificates == {"kkt": 0, "re-solve": 0}
+
+
+def test_the_human_qp_data_are_the_simulated_cost_and_constraints() -> None:
+    """q, lo, hi and the constant (one affine product, ``HumanQP.vectors_and_constant``)
+    against the definition on simulated states: for random states, AV speeds and human
+    inputs u_H, 1/2 z'Pz + q'z + constant with z = [u_H, |r_rd|] is the feature cost of the
+    predicted states (features.py), and A z - lo / hi - A z are the gap's and the speeds'
+    margins d_H - d_s, v_H - v_min, v_max - v_H."""
+    from socialav.controllers.features import feature_values, residuals
+
+    rng = np.random.default_rng(24)
+    ctrl = make()
+    hqp, p = ctrl.hqp, ctrl.human_params
+    rows = hqp.rows
+    w = p.weights.as_array()
+    for _ in range(40):
+        x0 = np.array([rng.uniform(2.0, 90.0), rng.uniform(0.0, 30.0), rng.uniform(-3.0, 2.0)])
+        lead = rng.uniform(0.0, 30.0, N + 1)
+        u = rng.uniform(-4.0, 2.0, N)
+        q, lo, hi, constant = hqp.vectors_and_constant(x0, lead)
+        x = ctrl.model.predict(x0, u, lead[:N])[1:]
+        res = residuals(x, lead[1:], p.tau_h_s, p.speed_limit_mps, p.standstill_gap_m)
+        cost = float(np.sum(feature_values(res) @ w))
+        z = np.concatenate([u, np.abs(res[:, 3])])
+        qp_cost = 0.5 * z @ hqp.P @ z + q @ z + constant
+        assert abs(qp_cost - cost) <= 1e-9 * (1.0 + cost)
+        az = hqp.A @ z
+        assert np.allclose(az[rows.gap] - lo[rows.gap], x[:, 0] - p.standstill_gap_m,
+                           rtol=0.0, atol=1e-9)
+        assert np.allclose(az[rows.speed] - lo[rows.speed], x[:, 1] - p.v_min_mps,
+                           rtol=0.0, atol=1e-9)
+        assert np.allclose(hi[rows.speed] - az[rows.speed], p.speed_limit_mps - x[:, 1],
+                           rtol=0.0, atol=1e-9)
+        # the slack rows: s - r_rd >= 0 and s + r_rd >= 0 hold with s = |r_rd|, one tight
+        slack = az[rows.slacks] - lo[rows.slacks]
+        assert slack.min() >= -1e-9
+        assert np.allclose(np.minimum(slack[:N], slack[N:]), 0.0, atol=1e-9)
+        assert np.all(np.isinf(hi[:3 * N])) and np.all(np.isfinite(lo))
+
+
+def test_a_pieces_duals_from_its_form_are_the_patterns_layout() -> None:
+    """The multipliers from the layout kept with a piece's form equal the ones read off its
+    pattern (``BestResponsePieces.duals`` without a form), biactive |.| rows included."""
+    import dataclasses
+
+    rng = np.random.default_rng(25)
+    ctrl = make()
+    ref = HumanPlanner(ctrl.human_params, backend="osqp")
+    biactive = 0
+    for av_x0, h_x0, pv in states(rng, 8):
+        plan = ctrl.plan(av_x0, h_x0, pv)
+        exact = ref.plan(h_x0, plan.av_states[:, 1])
+        assert exact.duals is not None
+        hum = human_instant(ctrl, av_x0, h_x0, pv)
+        right = ctrl.pieces.pattern_of(exact.duals).normalized()
+        side = right.side.copy()
+        k = rng.choice(N, 3, replace=False)
+        side[k] = side[N + k] = AT_LOWER          # three |.| rows made biactive
+        for pattern in (right, plan_pattern(ctrl), Pattern(side, ctrl.pieces.rows)):
+            maps = ctrl.pieces.piece(pattern, hum)
+            if maps is None:
+                continue
+            assert maps.form is not None
+            u = plan.u_av + rng.normal(0.0, 0.3, N)
+            bare = dataclasses.replace(maps, form=None)
+            assert np.array_equal(ctrl.pieces.duals(maps, u), ctrl.pieces.duals(bare, u))
+            biactive += int(maps.pattern.biactive.sum() > 0)
+    assert biactive >= 6
+
+
+def plan_pattern(ctrl: StackelbergController) -> Pattern:
+    """The pattern the controller's next step resumes from, else the all-lower slack one."""
+    warm = ctrl._warm.pattern
+    if warm is not None:
+        return warm
+    side = np.zeros(4 * N, dtype=int)
+    side[:N] = AT_LOWER
+    return Pattern(side, ctrl.pieces.rows)
