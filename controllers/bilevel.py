@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,6 +43,8 @@ class BilevelCost:
         self.w_egoistic = np.vstack([lt / np.sqrt(2.0), np.zeros((n, n))])
         self._w_c = np.sqrt(np.cos(svo) / 2.0) * lt
         self._no_factor = np.zeros((0, n))
+        self._cos, self._sin = float(np.cos(svo)), float(np.sin(svo))
+        self._re, self._input_weight = avqp.Re, float(avqp.params.input_weight)
         self._h_c = np.cos(svo) * avqp.H
         self._q_ce = np.cos(svo) * 2.0 * avqp.Re.T
         # H of a piece depends on its Vh alone, which pieces.PieceForm keeps per pattern: H by
@@ -52,8 +54,10 @@ class BilevelCost:
     def total(self, ce: np.ndarray, u: np.ndarray, v_human: np.ndarray) -> float:
         """cos(phi) C_e + sin(phi) C_c for inputs u (CTH residual at u = 0: ce) and the
         human's speeds v_H[1..N]."""
-        return bilevel_objective(self.svo, self.avqp.tracking_cost_from(ce, u), v_human,
-                                 self.speed_limit_mps)
+        # bilevel_objective and AVQP.tracking_cost_from in one (the walk's most frequent call)
+        r = self._re @ u + ce
+        d = self.speed_limit_mps - v_human
+        return float(self._cos * (r @ r + self._input_weight * (u @ u)) + self._sin * (d @ d))
 
     def _piece_h(self, vh: np.ndarray, s: float) -> np.ndarray:
         """cos(phi) H_e + 2 sin(phi) Vh'Vh, cached by Vh (read-only arrays only)."""
@@ -216,7 +220,9 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
                 queue.append(p)
     if best is None:
         return None
-    return replace(best, iterations=it, next_piece=queue[0] if queue else None)
+    return PieceSolution(u=best.u, pattern=best.pattern, maps=best.maps, cost=best.cost,
+                         iterations=it, softened=best.softened,
+                         next_piece=queue[0] if queue else None)
 
 
 KKT_TOL = 1e-9       # relative KKT residual up to which a piece's prediction is certified

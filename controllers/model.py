@@ -88,8 +88,11 @@ class LongitudinalModel:
 
     def predict(self, x0: np.ndarray, u: np.ndarray, v_p: np.ndarray) -> np.ndarray:
         """States x[0..N] as an (N+1, 3) array for inputs u[0..N-1] and preview v_P[0..N-1]."""
-        flat = self.Phi @ x0 + self.Gamma @ u + self.Lam @ v_p[: self.horizon]
-        return np.vstack([x0, flat.reshape(self.horizon, 3)])
+        out = np.empty((self.horizon + 1, 3))
+        out[0] = x0
+        out[1:] = (self.Phi @ x0 + self.Gamma @ u + self.Lam @ v_p[: self.horizon]).reshape(
+            self.horizon, 3)
+        return out
 
     def selector(self, component: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rows of (Phi, Gamma, Lam) that give one state component (0 d, 1 v, 2 a) at k=1..N."""

@@ -83,10 +83,13 @@ class Pattern:
     def normalized(self) -> Pattern:
         """Every |.| slack needs at least one of its two rows active (w_rd > 0), and the slack
         rows have lower bounds only."""
+        n = self.rows.horizon
         side = self.side.copy()
-        up, slacks = side[self.rows.slack_up], side[self.rows.slacks]   # views
-        up[(up == INACTIVE) & (side[self.rows.slack_dn] == INACTIVE)] = AT_LOWER
-        slacks[slacks > 0] = AT_LOWER
+        slacks = side[:2 * n]                   # view: slack_up then slack_dn (HumanRows)
+        np.negative(np.abs(slacks), out=slacks)     # AT_UPPER -> AT_LOWER
+        # with both rows in {AT_LOWER, INACTIVE}: up = min(up, -1 - dn) makes an up row
+        # AT_LOWER exactly where both were INACTIVE
+        np.minimum(slacks[:n], AT_LOWER - slacks[n:], out=slacks[:n])
         return Pattern._of(side, self.rows)
 
     def shifted(self) -> Pattern:

@@ -160,7 +160,7 @@ class DaqpPieceQP:
             self._av_lo, self._av_hi = np.maximum(lo, -qp.DAQP_INF), np.minimum(hi, qp.DAQP_INF)
         if cost.fixed and m == 0:
             return self._solve_fixed(cost)
-        if np.any(r_lo > r_hi):        # a region row that holds nowhere (pieces.FLAT_ROW)
+        if (r_lo > r_hi).any():        # a region row that holds nowhere (pieces.FLAT_ROW)
             self._cur.append(np.zeros(0, dtype=np.int8))
             return _empty(cost.q.shape[0], lo.shape[0] + m)
         i = len(self._cur)

@@ -17,6 +17,7 @@ patterns.py. Multiplier signs follow OSQP's convention
 
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 
@@ -229,7 +230,7 @@ class BestResponsePieces:
             x0 = x0 - form.pinv_idx @ mu0
         else:
             mu0 = np.zeros(0)
-        if not np.isfinite(x0.sum() + mu0.sum()):     # a NaN or inf anywhere
+        if not math.isfinite(x0.sum() + mu0.sum()):     # a NaN or inf anywhere
             return None
         vh0 = inst.vh_base + self._gam_v_h @ x0
         return PieceMaps(x0=x0, X=form.X, mu0=mu0, M=form.M, vh0=vh0, Vh=form.Vh,
