@@ -263,6 +263,24 @@ class Certifier:
         return av_states, self.human.plan(hum.x0, av_states[:, 1],
                                           None if guess is None else guess.side)
 
+    def by_pattern(self, u: np.ndarray, av: AVInstant, hum: HumanInstant
+                   ) -> tuple[np.ndarray, HumanPlan]:
+        """The AV's states for u and the certified best response: the piece of DAQP's active
+        set (``HumanPlanner.screen``, no exact polish) certified by ``kkt``; else
+        ``resolve``. For the phi = 0 plans, whose one best response per step is all there is
+        to certify: the piece's form is cached by pattern, so a repeated active set costs a
+        look-up and a KKT check instead of the polish's dense KKT solve."""
+        av_states = self.model.predict(av.x0, u, av.pv)
+        if self.human.backend == "daqp":
+            br = self.human.screen(hum.x0, av_states[:, 1])
+            if br.status == "solved" and br.duals is not None:
+                maps = self.pieces.piece(self.pieces.pattern_of(br.duals).normalized(), hum)
+                if maps is not None:
+                    cert = self.kkt(maps, u, hum, av_states)
+                    if cert is not None:
+                        return av_states, cert
+        return self.resolve(u, av, hum, None)
+
     def piece(self, maps: PieceMaps, u: np.ndarray, hum: HumanInstant, av: AVInstant
               ) -> tuple[np.ndarray, HumanPlan, np.ndarray]:
         """The AV's states for u, the certified best response and the piece's prediction

@@ -531,10 +531,9 @@ class StackelbergController:
         if not res.ok:
             return None
         u = res.x.copy()
-        # DAQP starts from the last step's working set (its workspace, qp.DaqpWorkspace):
-        # 0.72 -> 0.52 ms a step on 12 I-80 leaders (a KKT check of the last response's piece
-        # first, right on 79% of the steps, saved nothing)
-        av_states, certificate = self.cert.resolve(u, av, hum, None)
+        # DAQP starts from the last step's working set (its workspace, qp.DaqpWorkspace), its
+        # active set's piece certified by a KKT check (Certifier.by_pattern)
+        av_states, certificate = self.cert.by_pattern(u, av, hum)
         if certificate.status != "solved":
             return None
         self._warm = WarmStart(previous_u=u.copy())

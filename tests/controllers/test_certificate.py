@@ -192,3 +192,24 @@ def plan_pattern(ctrl: StackelbergController) -> Pattern:
     side = np.zeros(4 * N, dtype=int)
     side[:N] = AT_LOWER
     return Pattern(side, ctrl.pieces.rows)
+
+
+def test_the_phi_0_certificate_by_daqps_pattern_is_the_independent_best_response() -> None:
+    """``Certifier.by_pattern`` (the piece of DAQP's active set, KKT-checked) on random
+    egoistic plans agrees with OSQP's polished best response to 1e-9 and is counted as a KKT
+    certificate (no re-solve)."""
+    rng = np.random.default_rng(26)
+    ctrl = make()
+    ref = HumanPlanner(ctrl.human_params, backend="osqp")
+    for av_x0, h_x0, pv in states(rng, 8):
+        av = ctrl.avqp.instant(av_x0, pv)
+        u, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
+        hum = human_instant(ctrl, av_x0, h_x0, pv)
+        before = dict(ctrl.certificates)
+        av_states, cert = ctrl.cert.by_pattern(u, av, hum)
+        exact = ref.plan(h_x0, av_states[:, 1])
+        assert exact.kkt_residual <= 1e-8
+        assert cert.status == "solved"
+        assert np.max(np.abs(cert.u - exact.u)) <= 1e-9
+        assert ctrl.certificates["kkt"] == before["kkt"] + 1
+        assert ctrl.certificates["re-solve"] == before["re-solve"]
