@@ -83,6 +83,7 @@ class PieceForm:
     dual_base: np.ndarray
     n_bi: int
     mu_rows: np.ndarray
+    mu_upper: np.ndarray  # (len(mu_rows),) bool: a speed row active at its upper bound
 
 
 @dataclass(frozen=True, eq=False)
@@ -338,13 +339,14 @@ class BestResponsePieces:
         dual_base[n:2 * n][(side[rows.slack_dn] == AT_LOWER) & ~bi] = -self._w_rd
         n_bi = int(bi.sum())
         mu_rows = idx[n_bi:] + n
-        for a in (x_u, mu_u, vh_u, r, norm, lo, hi, dual_base, mu_rows):
+        mu_upper = kind[n_bi:] == 3         # a speed row active at its upper bound
+        for a in (x_u, mu_u, vh_u, r, norm, lo, hi, dual_base, mu_rows, mu_upper):
             a.setflags(write=False)
         return PieceForm(pattern=pattern, idx=idx, chol=chol, X=x_u, M=mu_u, Vh=vh_u,
                          e_idx=e_idx, pinv_idx=pinv_idx,
                          sigma_term=sigma_term, b_sel=b_sel, R=r, norm=norm,
                          lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat),
-                         dual_base=dual_base, n_bi=n_bi, mu_rows=mu_rows)
+                         dual_base=dual_base, n_bi=n_bi, mu_rows=mu_rows, mu_upper=mu_upper)
 
     def _instant_terms(self, at: HumanInstant) -> _InstantTerms:
         """The pattern-free terms of an instant's pieces, once per instant."""
@@ -401,6 +403,21 @@ class BestResponsePieces:
         solution on its pattern."""
         if maps.kkt is None:
             raise ValueError("these piece maps carry no KKT factorization")
+        form = maps.form
+        if form is not None:            # the rows' layout kept with the form (``duals``)
+            n, nb = self.rows.horizon, form.n_bi
+            az = check.az
+            slack = az[:2 * n] - check.lo[:2 * n]
+            k_bi = form.idx[:nb]
+            rows_mu = form.mu_rows
+            bound = np.where(form.mu_upper, check.hi[rows_mu], check.lo[rows_mu])
+            pa = self._puu_solve(-check.stationarity[:n])
+            if form.idx.size == 0:
+                return pa
+            rhs = form.e_idx @ pa + np.concatenate([(slack[n + k_bi] - slack[k_bi]) / 2.0,
+                                                    az[rows_mu] - bound])
+            dmu, _ = _potrs(form.chol, rhs, lower=False)
+            return np.asarray(pa - form.pinv_idx @ dmu)
         rows = self.rows
         pattern = maps.pattern
         bi = pattern.biactive

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, HumanPlanner, StackelbergController
 from socialav.controllers.bilevel import KKT_TOL
-from socialav.controllers.pieces import AT_LOWER, INACTIVE, HumanInstant, Pattern
+from socialav.controllers.pieces import AT_LOWER, AT_UPPER, INACTIVE, HumanInstant, Pattern
 
 N = 30
 VMAX = 30.0
@@ -155,8 +155,9 @@ def test_the_human_qp_data_are_the_simulated_cost_and_constraints() -> None:
 
 
 def test_a_pieces_duals_from_its_form_are_the_patterns_layout() -> None:
-    """The multipliers from the layout kept with a piece's form equal the ones read off its
-    pattern (``BestResponsePieces.duals`` without a form), biactive |.| rows included."""
+    """The multipliers and the KKT refinement step from the layout kept with a piece's form
+    equal the ones read off its pattern (``BestResponsePieces.duals`` and ``refinement``
+    without a form), biactive |.| rows included."""
     import dataclasses
 
     rng = np.random.default_rng(25)
@@ -172,7 +173,10 @@ def test_a_pieces_duals_from_its_form_are_the_patterns_layout() -> None:
         side = right.side.copy()
         k = rng.choice(N, 3, replace=False)
         side[k] = side[N + k] = AT_LOWER          # three |.| rows made biactive
-        for pattern in (right, plan_pattern(ctrl), Pattern(side, ctrl.pieces.rows)):
+        fast = right.side.copy()
+        fast[3 * N + rng.choice(N, 3, replace=False)] = AT_UPPER   # at the speed limit
+        for pattern in (right, plan_pattern(ctrl), Pattern(side, ctrl.pieces.rows),
+                        Pattern(fast, ctrl.pieces.rows)):
             maps = ctrl.pieces.piece(pattern, hum)
             if maps is None:
                 continue
@@ -180,6 +184,10 @@ def test_a_pieces_duals_from_its_form_are_the_patterns_layout() -> None:
             u = plan.u_av + rng.normal(0.0, 0.3, N)
             bare = dataclasses.replace(maps, form=None)
             assert np.array_equal(ctrl.pieces.duals(maps, u), ctrl.pieces.duals(bare, u))
+            check = ctrl.human.check_kkt(h_x0, plan.av_states[:, 1], maps.predict(u),
+                                         ctrl.pieces.duals(maps, u))
+            fast, slow = (ctrl.pieces.refinement(m, check) for m in (maps, bare))
+            assert np.max(np.abs(fast - slow)) <= 1e-12 * (1.0 + np.max(np.abs(slow)))
             biactive += int(maps.pattern.biactive.sum() > 0)
     assert biactive >= 6
 
