@@ -21,7 +21,8 @@ affine inequalities in u):
   its region, or where no tried neighbour lowers the cost by more than DESCENT_TOL
   (relative), or at MAX_PIECE_ITERATIONS (a safeguard; the next step resumes from there).
 * At phi = 0 the bilevel cost is C_e alone: the plan is the egoistic QP's optimum and its
-  certificate one re-solve of the human's QP for it (br_error 0 by construction).
+  certificate the human's best response to it (the piece of DAQP's active set, KKT-checked;
+  a re-solve where the check fails: ``Certifier.by_pattern``; br_error 0 by construction).
 * The warm start a step hands the next is one record (``WarmStart``): the final pattern as
   it ended, whether it came from the walk (then the next step walks first), the applied plan,
   and the pattern of the egoistic plan's best response (DAQP's next starting working set).
@@ -523,7 +524,7 @@ class StackelbergController:
     def _plan_egoistic(self, av: AVInstant, hum: HumanInstant, h_x0: np.ndarray,
                        t0: tuple[float, float]) -> AVPlan | None:
         """phi = 0: the bilevel cost is C_e alone, so the plan is the egoistic QP's optimum
-        and the human's best response to it, one re-solve (no pieces; br_error 0 by
+        and the human's best response to it (``Certifier.by_pattern``: no walk; br_error 0 by
         construction). None when either QP fails (then the usual search and its ladder)."""
         n = self.model.horizon
         cost = PieceCost(h=self.avqp.H, q=av.q, w=self.costs.w_egoistic, fixed=True)
