@@ -7,9 +7,13 @@ The reference is independent of both the piece elimination and DAQP: raw OSQP wi
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 from socialav.controllers import DEFAULT_HUMAN_WEIGHTS, HumanPlanner, StackelbergController
+from socialav.controllers.av import AVPlan
 from socialav.controllers.bilevel import KKT_TOL
+from socialav.controllers.human import HumanPlan
 from socialav.controllers.pieces import AT_LOWER, AT_UPPER, INACTIVE, HumanInstant, Pattern
 
 N = 30
@@ -40,6 +44,18 @@ def human_instant(ctrl: StackelbergController, av_x0: np.ndarray, h_x0: np.ndarr
     builds it."""
     free_v = ctrl.avqp.free_response(av_x0, pv)[:, 1]
     return ctrl.pieces.instant(h_x0, np.concatenate([[av_x0[1]], free_v]))
+
+
+def planned(ctrl: StackelbergController, rng: np.random.Generator, count: int
+            ) -> Iterator[tuple[np.ndarray, AVPlan, HumanPlan, HumanInstant]]:
+    """For ``count`` random states: the human's state, the controller's plan, OSQP's exact
+    best response to it (with duals) and the human's instant as the controller builds it."""
+    ref = HumanPlanner(ctrl.human_params, backend="osqp")
+    for av_x0, h_x0, pv in states(rng, count):
+        plan = ctrl.plan(av_x0, h_x0, pv)
+        exact = ref.plan(h_x0, plan.av_states[:, 1])
+        assert exact.duals is not None
+        yield h_x0, plan, exact, human_instant(ctrl, av_x0, h_x0, pv)
 
 
 def test_a_kkt_certified_prediction_is_the_independent_best_response() -> None:
@@ -73,14 +89,10 @@ def test_the_kkt_check_rejects_a_wrong_pattern_and_a_moved_prediction() -> None:
     prediction moved by 1e-4 m/s^2 on one input."""
     rng = np.random.default_rng(22)
     ctrl = make()
-    ref = HumanPlanner(ctrl.human_params, backend="osqp")
     rows = ctrl.pieces.rows
     rejected = 0
-    for av_x0, h_x0, pv in states(rng, 6):
-        plan = ctrl.plan(av_x0, h_x0, pv)
-        exact = ref.plan(h_x0, plan.av_states[:, 1])
+    for h_x0, plan, exact, hum in planned(ctrl, rng, 6):
         assert exact.duals is not None
-        hum = human_instant(ctrl, av_x0, h_x0, pv)
         right = ctrl.pieces.pattern_of(exact.duals).normalized()
         single = np.flatnonzero(right.slack_up & ~right.biactive)
         if single.size:
@@ -162,13 +174,9 @@ def test_a_pieces_duals_from_its_form_are_the_patterns_layout() -> None:
 
     rng = np.random.default_rng(25)
     ctrl = make()
-    ref = HumanPlanner(ctrl.human_params, backend="osqp")
     biactive = 0
-    for av_x0, h_x0, pv in states(rng, 8):
-        plan = ctrl.plan(av_x0, h_x0, pv)
-        exact = ref.plan(h_x0, plan.av_states[:, 1])
+    for h_x0, plan, exact, hum in planned(ctrl, rng, 8):
         assert exact.duals is not None
-        hum = human_instant(ctrl, av_x0, h_x0, pv)
         right = ctrl.pieces.pattern_of(exact.duals).normalized()
         side = right.side.copy()
         k = rng.choice(N, 3, replace=False)
