@@ -30,14 +30,14 @@ affine inequalities in u):
   the human's headway error changes sign, at the same places in the horizon: right at
   cruise, where the optimum's kinks stay put). While speeds change (the PV's preview not
   flat, or the AV accelerating) the kinks belong to times instead, so a step that ended on a
-  kink also walks from that pattern shifted one step; and every PROBE_STEPS-th step, and on
-  the step after a probe won, from the pattern delayed by one of PROBE_DELAYS (the better
-  optima at cruise keep the kinks a few steps later; after a loss the next delay in turn).
-  These second walks stop after ALT_MAX_QPS piece QPs unless they are already cheaper, then
-  run to convergence; one is certified only when its piece's predicted cost wins. A screen
-  (``_egoistic_may_win``, every SCREEN_STEPS steps: the egoistic plan's cost, or its piece
-  optimum's cost where that optimum lies inside its region)
-  decides whether the search also runs from the egoistic plan (always when the warm search
+  kink also walks from that pattern shifted one step; except that every PROBE_STEPS-th step,
+  and the step after a probe won, walks instead from the pattern delayed by one of
+  PROBE_DELAYS (the better optima at cruise keep the kinks a few steps later; after a loss
+  the next delay in turn). One second walk a step; it stops after ALT_MAX_QPS piece QPs
+  unless it is already cheaper, then runs to convergence, and is certified only when its
+  piece's predicted cost wins. A screen (``_egoistic_may_win``, every SCREEN_STEPS steps:
+  the egoistic plan's cost, or its piece optimum's cost where that optimum lies inside its
+  region) decides whether the search also runs from the egoistic plan (always when the warm search
   fails); the cheapest certified plan is kept. The screen takes the egoistic plan's best
   response from a walk piece whose region holds it (KKT-certified) or from DAQP without the
   exact polish (``HumanPlanner.screen``): only a screen.
@@ -112,6 +112,8 @@ WALK_ACCEPT_TOL = 1e-5  # m/s^2: a walk result whose prediction is off by more i
 #   wins runs on):                            98% of 50, 99% of 99 (one state +2.0%),
 #                                             about 3.9 / 3.8
 #   the same, the shifted pattern also among the probes: 99% of 100; SHIFT_ACCEL_TOL 0.05: 92%
+#   this rule with one second walk a step (no shifted walk on a probe step): 98% of 50, 99%
+#   of 100 (step 2420 +1.8%), 3.81 / 3.70, p99 of QPs 14 -> 11 / 13 -> 11
 SHIFT_PV_TOL = 0.2      # m/s: the PV's preview changes by more over the horizon
 SHIFT_ACCEL_TOL = 0.1   # m/s^2: the AV accelerates by more
 PROBE_DELAYS = (2, 1, 3)   # 2 first: the cruise tests' better optima have kinks 2 later
@@ -384,18 +386,20 @@ class StackelbergController:
         return bool(np.all(ru >= region.lo - 1e-9) and np.all(ru <= region.hi + 1e-9))
 
     def _alternatives(self, av: AVInstant, step: int) -> tuple[int, ...]:
-        """The offsets of the last pattern (``_offset_pattern``) walked beside it: shifted
-        (-1) while speeds change (the PV's preview not flat or the AV accelerating: kinks
-        tied to times, not to horizon positions); and, every PROBE_STEPS-th step and after a
-        probe won, delayed by one of PROBE_DELAYS (the next one after a loss)."""
-        offsets: tuple[int, ...] = ()
-        if abs(av.pv[-1] - av.pv[0]) > SHIFT_PV_TOL or abs(av.x0[2]) > SHIFT_ACCEL_TOL:
-            offsets = (-1,)
+        """The offset of the last pattern (``_offset_pattern``) walked beside it, one per
+        step: every PROBE_STEPS-th step and after a probe won, delayed by one of
+        PROBE_DELAYS (the next one after a loss); otherwise shifted (-1) while speeds change
+        (the PV's preview not flat or the AV accelerating: kinks tied to times, not to
+        horizon positions). A probe step used to walk the shifted pattern too: such steps
+        were 38 of the commute's 60 slowest (11 of 12 on stop-and-go); without that second
+        walk the p99 of piece QPs per step is 11 instead of 14, bench section 3 unchanged."""
         if step % PROBE_STEPS == 0 or self._probe_won:
             # also while speeds change: a cruise that decelerates gently (|a| > 0.1 m/s^2)
             # keeps worse optima for 40 steps without it (commute steps 3491-3527: +0.9%)
-            offsets += (PROBE_DELAYS[self._probe_index],)
-        return offsets
+            return (PROBE_DELAYS[self._probe_index],)
+        if abs(av.pv[-1] - av.pv[0]) > SHIFT_PV_TOL or abs(av.x0[2]) > SHIFT_ACCEL_TOL:
+            return (-1,)
+        return ()
 
     def _offset_pattern(self, pattern: Pattern, d: int) -> Pattern:
         """The last step's final pattern shifted one step (d = -1: its kinks at the same

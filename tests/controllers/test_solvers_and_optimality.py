@@ -249,9 +249,9 @@ def test_a_cruise_warm_start_does_not_keep_a_worse_local_optimum(case: int) -> N
 
 
 def test_the_second_start_follows_the_speeds_and_a_winning_probe_repeats() -> None:
-    """While the PV's preview changes, every step also walks the shifted pattern (-1); on
-    either preview, a probe (PROBE_DELAYS) every PROBE_STEPS steps, repeated on the next step
-    with the same delay after it won, the next delay after it lost."""
+    """One second start a step: on either preview, a probe (PROBE_DELAYS) every PROBE_STEPS
+    steps, repeated on the next step with the same delay after it won, the next delay after
+    it lost; on the other steps, while the PV's preview changes, the shifted pattern (-1)."""
     av_x0, h_x0 = np.array([40.29794, 29.49859, 0.000798]), np.array([34.49663, 29.49663, 0.0])
     slacks = "L" * 20 + "." * 4 + "L" * 6 + "L" * 25 + "." * 5
     for pv, expect_shift in ((np.full(N, 29.5), False), (np.linspace(29.5, 26.0, N), True)):
@@ -274,5 +274,5 @@ def test_the_second_start_follows_the_speeds_and_a_winning_probe_repeats() -> No
             assert ctrl.plan(av_x0, h_x0, pv).status == "solved"
             seen.append(offsets[before:])
             probe = [PROBE_DELAYS[index]] if len(seen) == 1 or won else []
-            assert seen[-1] == ([-1] if expect_shift else []) + probe, seen
+            assert seen[-1] == (probe or ([-1] if expect_shift else [])), seen
         assert expect_shift or len(seen[0]) == 1
