@@ -266,9 +266,9 @@ class BestResponsePieces:
         gap = side[rows.gap] == AT_LOWER
         vs = side[rows.speed]
         v_act = vs != INACTIVE
-        idx = np.flatnonzero(np.concatenate([bi, gap, v_act]))     # rows of E_all, in order
+        idx = np.concatenate([bi, gap, v_act]).nonzero()[0]     # rows of E_all, in order
         m = idx.size
-        s_mat = self._k_all[idx][:, idx]
+        s_mat = self._k_all.take(idx, 0).take(idx, 1)
         if independent is False and m > 1 and v_act.any() and (gap.any() or bi.any()):
             # LICQ repair: at standstill the gap rows are implied by the v >= 0 rows (and
             # r_rd = 0 by both); keep a linearly independent subset of the active rows (a
@@ -287,16 +287,16 @@ class BestResponsePieces:
         # the speed's lower and upper bounds): which entry each eliminated row takes
         block = idx // n
         # the eliminated rows' kinds: |.|, gap, speed at its lower / upper bound (0-3)
-        kind = np.minimum(block, 2) + ((block == 2) & (vs[idx % n] == AT_UPPER))
+        kind = block + ((block == 2) & (vs[idx % n] == AT_UPPER))      # block <= 2: idx < 3N
         b_sel = idx + n * (kind == 3)
         if m:
             chol, info = _potrf(s_mat, lower=False, overwrite_a=True, clean=True)
             if info != 0:
                 return None
-            e_idx = self._e_all[idx]
-            pinv_idx = self._pinv_e[:, idx]
+            e_idx = self._e_all.take(idx, 0)
+            pinv_idx = self._pinv_e.take(idx, 1)
             # E X = Bu with X = X_free - Puu^-1 E' M: S M = E X_free - Bu
-            mu_u, info = _potrs(chol, self._rhs_u[idx], lower=False)
+            mu_u, info = _potrs(chol, self._rhs_u.take(idx, 0), lower=False)
             if info != 0:
                 return None
             x_u = self._x_free_u - pinv_idx @ mu_u
@@ -304,7 +304,7 @@ class BestResponsePieces:
             chol, mu_u = np.zeros((0, 0)), np.zeros((0, n))
             e_idx, pinv_idx = np.zeros((0, n)), np.zeros((n, 0))
             x_u = self._x_free_u
-        if not np.isfinite(x_u.sum() + mu_u.sum()):     # a NaN or inf anywhere
+        if not math.isfinite(x_u.sum() + mu_u.sum()):     # a NaN or inf anywhere
             return None
         vh_u = self._gam_v_h @ x_u + self._lam_lu
         # the region's rows (``region``): inactive rows E_all X + J_all, eliminated rows M;
@@ -328,9 +328,7 @@ class BestResponsePieces:
         hi[:n][up1] = np.inf
         lo[idx] = self._elim_lo[kind]
         hi[idx] = self._elim_hi[kind]
-        inactive = np.ones(3 * n, dtype=bool)
-        inactive[idx] = False
-        speed_rows = np.flatnonzero(inactive[2 * n:])     # inactive speed rows (k)
+        speed_rows = (~v_act).nonzero()[0]     # inactive speed rows (k)
         r /= norm[:, None]                     # unit rows
         # the multipliers' layout (``duals``): E_all's gap and speed rows k are the human
         # rows N + k on (HumanRows: gap from 2N, speed from 3N)
