@@ -47,6 +47,7 @@ import numpy as np
 import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
+import rerun_bindings
 from rerun.components import LineStrip2DBatch
 
 from ..controllers.loop import FALLBACK_CODES, FOLLOWERS, VEHICLE_LENGTH_M, VEHICLES
@@ -488,8 +489,18 @@ def record_run(result: RunResult, out_dir: Path) -> str:
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / recording_filename(result)
     rec = rr.RecordingStream("socialav", recording_id=result.run_id)
-    rec.save(path, default_blueprint=default_blueprint(result))
+    # The default blueprint goes in through a blueprint stream of our own, which is what
+    # rec.save(path, default_blueprint=...) does, except that rerun-sdk 0.41 never
+    # disconnects its stream: each recording then leaked it, with two threads (a chunk
+    # batcher and a sink); a sweep's worker held two more idle threads for each run.
+    blueprint = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
+        application_id="socialav", make_default=False, make_thread_default=False,
+        default_enabled=True))
     try:
+        blueprint.set_time("blueprint", sequence=0)
+        default_blueprint(result)._log_to_stream(blueprint)
+        rerun_bindings.save(path=str(path), recording=rec.to_native(),
+                            default_blueprint=blueprint.memory_recording().storage)
         rec.log("meta", rr.TextDocument(metadata_markdown(result), media_type="text/markdown"),
                 static=True)
         _log_vehicles(rec, result)
@@ -500,4 +511,9 @@ def record_run(result: RunResult, out_dir: Path) -> str:
     finally:
         rec.flush()
         rec.disconnect()
+        blueprint.disconnect()
+        del rec, blueprint
+        # dropped streams stay in rerun's registry (with their threads) until this sweep,
+        # which only rr.init runs
+        rerun_bindings.flush_and_cleanup_orphaned_recordings()
     return str(path)

@@ -185,6 +185,21 @@ def test_belief_series_when_the_run_adapted(result: RunResult, tmp_path: Path) -
     default_blueprint(adapted)  # builds with the belief panel and without the plan view
 
 
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(),
+                    reason="counts this process's threads in /proc/self/task (Linux only)")
+def test_recordings_leave_no_threads_behind(result: RunResult, tmp_path: Path) -> None:
+    """rerun-sdk 0.41 keeps every dropped stream and its two threads (and never disconnects
+    the blueprint stream of save(default_blueprint=)): a sweep's worker gained four threads
+    per recording. Three more recordings leave the count as it was, each with its blueprint."""
+    record_run(result, tmp_path)        # rerun's own threads start on first use
+    before = len(os.listdir("/proc/self/task"))
+    paths = [record_run(replace(result, run_id=f"again{i:07d}"), tmp_path) for i in range(3)]
+    assert len(os.listdir("/proc/self/task")) == before
+    for path in paths:
+        assert [(e.kind, e.application_id) for e in RrdReader(path).blueprints()] == [
+            ("blueprint", "socialav")]
+
+
 def _screenshot_tool() -> Path:
     tool = Path(__file__).resolve().parents[3] / "shared" / "tools" / "rrd-screenshot"
     if not tool.exists():
