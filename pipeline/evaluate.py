@@ -167,6 +167,9 @@ def run_sweep(db: Path | str, *, scenarios: str | Sequence[Scenario] = "commute"
     writer = Store(db) if store else None
     try:
         if writer is not None:
+            # the writer stores each finished run in run_matrix's low-priority driver thread:
+            # one DuckDB thread keeps all of that work in it
+            writer.con.execute("SET threads = 1")
             with writer.transaction():
                 writer.insert_frame("sweeps", pd.DataFrame([{
                     "sweep_id": sweep_id, "options": json.dumps(options),

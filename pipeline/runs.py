@@ -9,11 +9,14 @@ is ``pipeline.evaluate.run_sweep``.
 from __future__ import annotations
 
 import json
+import os
 import signal
+import sys
+import threading
 import time
 import uuid
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -202,6 +205,9 @@ def hv0_follower(hv0: HV0Model, ctrl: StackelbergController, speed_limit_mps: fl
 
 
 RecordHook = Callable[[RunResult, Path], str]
+# How much lower the driver's thread for finished runs (storage, progress) runs than the
+# workers (``run_matrix``).
+DRIVER_NICENESS = 10
 
 
 def _run_task(args: tuple[Scenario, RunConfig, Path | None, RecordHook | None]) -> RunResult:
@@ -220,9 +226,13 @@ def _run_task(args: tuple[Scenario, RunConfig, Path | None, RecordHook | None]) 
     return result
 
 
-def _ignore_sigint() -> None:
-    """Worker processes leave Ctrl-C to the driver (one message, no traceback per worker)."""
+def _init_worker() -> None:
+    """A worker process leaves Ctrl-C to the driver (one message, no traceback per worker)
+    and keeps BLAS to one thread for its whole life, recording and metrics included (the
+    runs' own loop limits it too): with one worker per core, a second BLAS thread only takes
+    a core from the other worker's control steps."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threadpool_limits(1)
 
 
 def matrix_tasks(scenarios: Sequence[Scenario], configs: Sequence[RunConfig],
@@ -266,11 +276,32 @@ def run_matrix(scenarios: Sequence[Scenario], configs: Sequence[RunConfig], *, w
         for i, task in enumerate(tasks):
             finished([(i, _run_task(task))])
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint) as pool:
+        # The workers run in the threads that submit (here: they keep this thread's priority);
+        # the driver's own work on each result (``on_batch``: storage, progress) runs in one
+        # thread of lower priority, so it waits for a core instead of a worker's control step.
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool, \
+                ThreadPoolExecutor(max_workers=1, initializer=lower_thread_priority) as driver:
             futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
+            pending: list[Future[None]] = []
             for fut in as_completed(futures):
-                finished([(futures[fut], fut.result())])
+                pending.append(driver.submit(finished, [(futures[fut], fut.result())]))
+                for f in [f for f in pending if f.done()]:
+                    f.result()          # a storage error stops the sweep here
+                    pending.remove(f)
+            for f in pending:
+                f.result()
     return [r for r in results if r is not None]
+
+
+def lower_thread_priority(niceness: int = DRIVER_NICENESS) -> None:
+    """Lower the calling thread's scheduling priority by ``niceness`` (Linux, where nice
+    values are per thread: the rest of the process keeps its own; elsewhere nothing)."""
+    if sys.platform.startswith("linux"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
+                           os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + niceness)
+        except OSError:
+            pass
 
 
 def store_runs(store: Store, results: Sequence[RunResult]) -> None:
