@@ -1,0 +1,105 @@
+"""Bench (issue 12): the control steps of the full default sweep as its target reads them
+(commute + every NGSIM leader in ``DB`` x the paper's four angles, recordings on, 2 workers,
+the runs stored), with a stall detector beside it.
+
+Run: ``.venv/bin/python bench/sweep_steps.py DB [--limit K] [--workers 2]``.
+The sweep is ``run_sweep`` as ``socialav evaluate --scenario commute,ngsim --workers 2
+--record DIR`` runs it, on a copy of ``DB`` in a temporary folder (``DB`` is not changed).
+Reported: wall time; the maximum step (wall and its thread CPU time) and how many steps took
+over 20 and 50 ms; the steps that waited for a core (wall - CPU over 5, 10 and 20 ms).
+
+The stall detector is a separate process at the highest priority it may take (nice -20
+needs CAP_SYS_NICE; otherwise it runs at the default priority, and says so). It sleeps 2 ms
+at a time and records every gap over 20 ms, with the machine's steal time (/proc/stat, Linux):
+a gap seen at the highest priority is a stall of the whole machine (on a virtual machine, the
+host running something else), not of the sweep's own processes, and a step as slow as the
+largest gap is such a stall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from socialav.pipeline.evaluate import PAPER_SVO, run_sweep
+
+
+def detector_source() -> str:
+    """The detector: it polls until its stdin closes (a thread reads it), then prints."""
+    return r"""
+import os, sys, time, threading
+try:
+    os.setpriority(os.PRIO_PROCESS, 0, -20)
+    prio = "nice -20"
+except OSError:
+    prio = "default priority (nice -20 not permitted)"
+def steal():
+    try:
+        with open("/proc/stat") as f:
+            return int(f.readline().split()[8])
+    except (OSError, IndexError, ValueError):
+        return -1
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+s0, gaps = steal(), []
+t0 = last = time.monotonic()
+while not stop.is_set():
+    time.sleep(0.002)
+    now = time.monotonic()
+    if now - last > 0.02:
+        gaps.append((now - t0, 1e3 * (now - last)))
+    last = now
+top = sorted(gaps, key=lambda g: -g[1])[:5]
+ticks = steal() - s0 if s0 >= 0 else -1
+print(f"stall detector ({prio}): {len(gaps)} gaps over 20 ms in {now - t0:.0f} s; largest "
+      + (", ".join(f"{ms:.1f} ms at {t:.0f} s" for t, ms in top) or "none")
+      + (f"; steal {ticks / os.sysconf('SC_CLK_TCK'):.2f} s of CPU" if ticks >= 0 else ""))
+""".strip()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("db", type=Path, help="DuckDB database with NGSIM events (copied)")
+    ap.add_argument("--limit", type=int, default=None, help="only the first K NGSIM leaders")
+    ap.add_argument("--workers", type=int, default=2)
+    args = ap.parse_args()
+    scen = "commute,ngsim" if args.limit is None else ",".join(
+        ["commute"] + [f"ngsim:{i}" for i in range(1, args.limit + 1)])
+    with tempfile.TemporaryDirectory() as tmp:
+        db = Path(tmp) / "sweep.duckdb"
+        shutil.copy(args.db, db)
+        detector = subprocess.Popen([sys.executable, "-c", detector_source()],
+                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        t0 = time.perf_counter()
+        try:
+            sweep = run_sweep(db, scenarios=scen, svo=PAPER_SVO, workers=args.workers,
+                              record=True, record_dir=Path(tmp) / "recordings",
+                              progress=lambda *a: None)
+        finally:
+            wall = time.perf_counter() - t0
+            stalls, _ = detector.communicate("")
+    runs = [r for r in sweep.runs if r.config.svo > 0.0]     # phi = 0 plans skip the walk
+    w = np.concatenate([r.trace.av_step_s for r in sweep.runs]) * 1e3
+    c = np.concatenate([r.trace.av_step_cpu_s for r in sweep.runs]) * 1e3
+    wait = w - c
+    i = int(np.argmax(w))
+    print(f"sweep: {len(sweep.runs)} runs ({len(runs)} at phi > 0), {w.size} steps, "
+          f"{args.workers} workers, recordings on; {os.cpu_count()} cores; wall {wall:.1f} s")
+    print(f"steps: median {np.median(w):.2f} ms, p99 {np.percentile(w, 99):.2f} ms, max "
+          f"{w[i]:.1f} ms (its CPU {c[i]:.1f} ms); max CPU {np.nanmax(c):.1f} ms; over 20 ms "
+          f"{int(np.sum(w > 20))}, over 50 ms {int(np.sum(w > 50))}")
+    print(f"waiting for a core (wall - CPU): over 5 ms {int(np.sum(wait > 5))}, over 10 ms "
+          f"{int(np.sum(wait > 10))}, over 20 ms {int(np.sum(wait > 20))}; max "
+          f"{np.nanmax(wait):.1f} ms")
+    print(stalls.strip())
+
+
+if __name__ == "__main__":
+    main()
