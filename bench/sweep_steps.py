@@ -8,12 +8,12 @@ The sweep is ``run_sweep`` as ``socialav evaluate --scenario commute,ngsim --wor
 Reported: wall time; the maximum step (wall and its thread CPU time) and how many steps took
 over 20 and 50 ms; the steps that waited for a core (wall - CPU over 5, 10 and 20 ms).
 
-The stall detector is a separate process at the highest priority it may take (nice -20
-needs CAP_SYS_NICE; otherwise it runs at the default priority, and says so). It sleeps 2 ms
-at a time and records every gap over 20 ms, with the machine's steal time (/proc/stat, Linux):
-a gap seen at the highest priority is a stall of the whole machine (on a virtual machine, the
-host running something else), not of the sweep's own processes, and a step as slow as the
-largest gap is such a stall.
+The stall detectors are one process per core, pinned to it (Linux), at the highest priority
+they may take (nice -20 needs CAP_SYS_NICE; otherwise the default priority, and they say so).
+Each sleeps 2 ms at a time and records every gap over 20 ms, with its core's steal time
+(/proc/stat: time the host of a virtual machine ran something else on that virtual core). A
+gap seen at the highest priority is a stall of that core, not the sweep's own doing: a step
+as slow as such a gap was most likely caught in it.
 """
 
 from __future__ import annotations
@@ -30,22 +30,30 @@ from pathlib import Path
 import numpy as np
 from socialav.pipeline.evaluate import PAPER_SVO, run_sweep
 
-
-def detector_source() -> str:
-    """The detector: it polls until its stdin closes (a thread reads it), then prints."""
-    return r"""
+# A detector (``python -c DETECTOR CPU``), pinned to core CPU: it polls until its stdin
+# closes, then prints.
+DETECTOR = r"""
 import os, sys, time, threading
+cpu = int(sys.argv[1])
+try:
+    os.sched_setaffinity(0, {cpu})
+    where = f"core {cpu}"
+except (AttributeError, OSError):
+    where = "any core"
 try:
     os.setpriority(os.PRIO_PROCESS, 0, -20)
     prio = "nice -20"
 except OSError:
-    prio = "default priority (nice -20 not permitted)"
+    prio = "default priority: nice -20 not permitted"
 def steal():
     try:
         with open("/proc/stat") as f:
-            return int(f.readline().split()[8])
+            for line in f:
+                if line.startswith(f"cpu{cpu} "):
+                    return int(line.split()[8])
     except (OSError, IndexError, ValueError):
-        return -1
+        pass
+    return -1
 stop = threading.Event()
 threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
 s0, gaps = steal(), []
@@ -56,11 +64,11 @@ while not stop.is_set():
     if now - last > 0.02:
         gaps.append((now - t0, 1e3 * (now - last)))
     last = now
-top = sorted(gaps, key=lambda g: -g[1])[:5]
+top = sorted(gaps, key=lambda g: -g[1])[:4]
 ticks = steal() - s0 if s0 >= 0 else -1
-print(f"stall detector ({prio}): {len(gaps)} gaps over 20 ms in {now - t0:.0f} s; largest "
-      + (", ".join(f"{ms:.1f} ms at {t:.0f} s" for t, ms in top) or "none")
-      + (f"; steal {ticks / os.sysconf('SC_CLK_TCK'):.2f} s of CPU" if ticks >= 0 else ""))
+print(f"stall detector on {where} ({prio}): {len(gaps)} gaps over 20 ms in {now - t0:.0f} s"
+      + "; largest " + (", ".join(f"{ms:.1f} ms at {t:.0f} s" for t, ms in top) or "none")
+      + (f"; steal {ticks / os.sysconf('SC_CLK_TCK'):.2f} s" if ticks >= 0 else ""))
 """.strip()
 
 
@@ -75,8 +83,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "sweep.duckdb"
         shutil.copy(args.db, db)
-        detector = subprocess.Popen([sys.executable, "-c", detector_source()],
-                                    stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        detectors = [subprocess.Popen([sys.executable, "-c", DETECTOR, str(cpu)],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                     for cpu in range(os.cpu_count() or 1)]
         t0 = time.perf_counter()
         try:
             sweep = run_sweep(db, scenarios=scen, svo=PAPER_SVO, workers=args.workers,
@@ -84,7 +93,7 @@ def main() -> None:
                               progress=lambda *a: None)
         finally:
             wall = time.perf_counter() - t0
-            stalls, _ = detector.communicate("")
+            stalls = [d.communicate("")[0].strip() for d in detectors]
     runs = [r for r in sweep.runs if r.config.svo > 0.0]     # phi = 0 plans skip the walk
     w = np.concatenate([r.trace.av_step_s for r in sweep.runs]) * 1e3
     c = np.concatenate([r.trace.av_step_cpu_s for r in sweep.runs]) * 1e3
@@ -98,7 +107,7 @@ def main() -> None:
     print(f"waiting for a core (wall - CPU): over 5 ms {int(np.sum(wait > 5))}, over 10 ms "
           f"{int(np.sum(wait > 10))}, over 20 ms {int(np.sum(wait > 20))}; max "
           f"{np.nanmax(wait):.1f} ms")
-    print(stalls.strip())
+    print("\n".join(stalls))
 
 
 if __name__ == "__main__":
