@@ -60,7 +60,8 @@ class PieceForm:
     the eliminated rows ``idx`` (in E_all) and the factor of their Schur complement, the maps'
     u-columns X, M, Vh, the terms of the constant column, and the region's
     unit-norm rows R with their bounds relative to the rows' values at u = 0 (lo, hi; the
-    inactive speed rows ``speed_rows`` add the instant's speed bounds)."""
+    inactive speed rows, ``speed_rows`` as rows of the human QP, add the instant's speed
+    bounds)."""
 
     pattern: Pattern
     idx: np.ndarray
@@ -186,6 +187,7 @@ class BestResponsePieces:
         self._hi_inactive = np.concatenate([np.zeros(n), np.full(n, inf), np.zeros(n)])
         self._elim_lo = np.array([-self._w_rd, -inf, -inf, 0.0])
         self._elim_hi = np.array([self._w_rd, 0.0, 0.0, inf])
+        self._row_block = np.arange(3 * n) // n        # E_all's rows: |.| 0, gap 1, speed 2
         self._forms: OrderedDict[bytes, PieceForm | None] = OrderedDict()
         self.form_counts = {"hit": 0, "miss": 0}      # the cache's use (a diagnostic)
         self._last_instant: tuple[HumanInstant, _InstantTerms] | None = None
@@ -259,12 +261,13 @@ class BestResponsePieces:
         rows = self.rows
         n = rows.horizon
         side = pattern.side
-        up = side[rows.slack_up] == AT_LOWER
-        bi = up & (side[rows.slack_dn] == AT_LOWER)
+        low = side == AT_LOWER          # (4N,): slack_up, slack_dn, gap, speed (HumanRows)
+        up = low[:n]
+        bi = up & low[n:2 * n]
         sigma = np.where(up, 1.0, -1.0)
         sigma[bi] = 0.0
-        gap = side[rows.gap] == AT_LOWER
-        vs = side[rows.speed]
+        gap = low[2 * n:3 * n]
+        vs = side[3 * n:]
         v_act = vs != INACTIVE
         idx = np.concatenate([bi, gap, v_act]).nonzero()[0]     # rows of E_all, in order
         m = idx.size
@@ -283,11 +286,14 @@ class BestResponsePieces:
                 return self._build_form(pattern.without(owners[piv[rank:] - 1]),
                                         independent=True)
         sigma_term = self._w_rd * (self._pinv_e[:, :n] @ sigma)
+        # the eliminated rows' kinds: |.|, gap, speed at its lower / upper bound (0-3); the
+        # speed rows come last in idx
+        kind = self._row_block.take(idx)
+        n_v = int(np.count_nonzero(v_act))
+        if n_v:
+            kind[m - n_v:] += vs[v_act] == AT_UPPER
         # the rows' right-hand sides in the instant's b0_all (4N: -c3, the gap's lower bound,
         # the speed's lower and upper bounds): which entry each eliminated row takes
-        block = idx // n
-        # the eliminated rows' kinds: |.|, gap, speed at its lower / upper bound (0-3)
-        kind = block + ((block == 2) & (vs[idx % n] == AT_UPPER))      # block <= 2: idx < 3N
         b_sel = idx + n * (kind == 3)
         if m:
             chol, info = _potrf(s_mat, lower=False, overwrite_a=True, clean=True)
@@ -314,28 +320,29 @@ class BestResponsePieces:
         norm = np.sqrt(np.einsum("ij,ij->i", r, r))
         # rows constant in u (a k = 0 row where u_H[0] does not depend on u, norms 1e-20 to
         # 1e-11 against 1e-6 and up): normalized, rounding noise would become a row
-        flat = norm < FLAT_ROW
-        r[flat] = 0.0
-        norm[flat] = 1.0
+        flat = np.flatnonzero(norm < FLAT_ROW)
+        if flat.size:
+            r[flat] = 0.0
+            norm[flat] = 1.0
         # bounds of the inactive rows (the |.| row's side by its active slack row: r_rd >= 0
         # with s = r, else <= 0; d_H >= d_s; the speed rows' offsets come with the instant)
         # and of the eliminated ones by kind (_elim_lo/_elim_hi: |.|, gap, speed at its
         # lower / upper bound)
-        up1 = up & ~bi
+        up1 = up ^ bi                  # a single active slack row (bi is within both)
         lo = self._lo_inactive.copy()
         hi = self._hi_inactive.copy()
         lo[:n][up1] = 0.0
         hi[:n][up1] = np.inf
         lo[idx] = self._elim_lo[kind]
         hi[idx] = self._elim_hi[kind]
-        speed_rows = (~v_act).nonzero()[0]     # inactive speed rows (k)
+        speed_rows = (~v_act).nonzero()[0] + 3 * n     # inactive speed rows (human QP rows)
         r /= norm[:, None]                     # unit rows
         # the multipliers' layout (``duals``): E_all's gap and speed rows k are the human
         # rows N + k on (HumanRows: gap from 2N, speed from 3N)
         dual_base = np.zeros(rows.count)
         dual_base[:n][up1] = -self._w_rd
-        dual_base[n:2 * n][(side[rows.slack_dn] == AT_LOWER) & ~bi] = -self._w_rd
-        n_bi = int(bi.sum())
+        dual_base[n:2 * n][low[n:2 * n] ^ bi] = -self._w_rd
+        n_bi = int(np.count_nonzero(bi))
         mu_rows = idx[n_bi:] + n
         mu_upper = kind[n_bi:] == 3         # a speed row active at its upper bound
         for a in (x_u, mu_u, vh_u, r, norm, lo, hi, dual_base, mu_rows, mu_upper):
@@ -343,7 +350,7 @@ class BestResponsePieces:
         return PieceForm(pattern=pattern, idx=idx, chol=chol, X=x_u, M=mu_u, Vh=vh_u,
                          e_idx=e_idx, pinv_idx=pinv_idx,
                          sigma_term=sigma_term, b_sel=b_sel, R=r, norm=norm,
-                         lo=lo, hi=hi, speed_rows=speed_rows, flat=np.flatnonzero(flat),
+                         lo=lo, hi=hi, speed_rows=speed_rows, flat=flat,
                          dual_base=dual_base, n_bi=n_bi, mu_rows=mu_rows, mu_upper=mu_upper)
 
     def _instant_terms(self, at: HumanInstant) -> _InstantTerms:
@@ -456,9 +463,10 @@ class BestResponsePieces:
         val0[form.idx] = maps.mu0
         lo = form.lo - val0
         hi = form.hi - val0
-        k = form.speed_rows
-        lo[2 * n + k] += at.lo[self.rows.speed][k]
-        hi[2 * n + k] += at.hi[self.rows.speed][k]
+        k = form.speed_rows                 # the human QP's rows 3N + k
+        j = k - n                           # their region rows 2N + k
+        lo[j] += at.lo.take(k)
+        hi[j] += at.hi.take(k)
         if form.flat.size:
             # a row constant in u holds everywhere (no row) or nowhere (lo > hi: no region)
             f = form.flat
