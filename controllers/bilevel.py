@@ -183,12 +183,30 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
     bilevel cost (``cost``: the bilevel cost of u on a piece). Every piece visited is
     appended to ``seen`` with its region."""
     best: PieceSolution | None = None
-    queue: list[Pattern] = [pattern.normalized()]
-    visited = {queue[0].key()}
+    # the pieces to try next, in order: a pattern, or a single-row crossing not yet made
+    # (its pattern is needed only where crossing all binding rows does not descend)
+    start = pattern.normalized()
+    queue: list[Pattern | tuple[Region, Pattern, np.ndarray, int]] = [start]
+    visited = {start.key()}
     it = 0
-    while queue and it < max_iterations:
-        pattern = queue.pop(0)
-        maps = pieces.piece(pattern, hum)
+
+    def take() -> Pattern | None:
+        """The next unvisited piece of the queue (popped), None when there is none."""
+        while queue:
+            item = queue.pop(0)
+            if isinstance(item, Pattern):
+                return item
+            region, crossing, lam, i = item
+            one = np.zeros(lam.shape[0], dtype=bool)
+            one[i] = True
+            p = region.crossed(crossing, lam, one)
+            if p.key() not in visited:
+                visited.add(p.key())
+                return p
+        return None
+
+    while it < max_iterations and (nxt := take()) is not None:
+        maps = pieces.piece(nxt, hum)
         it += 1
         if maps is None:
             continue
@@ -207,22 +225,18 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
         queue = []
         if not binding.any():
             break           # interior to its piece: the piece optimum is a local optimum
-        nexts = [region.crossed(maps.pattern, lam, binding)]
+        across = region.crossed(maps.pattern, lam, binding)
+        if across.key() not in visited:
+            visited.add(across.key())
+            queue.append(across)
         idx = np.flatnonzero(binding)
         if idx.size > 1:
-            for i in idx[np.argsort(-np.abs(lam[idx]))][:ADJACENT_TRIES]:
-                one = np.zeros_like(binding)
-                one[i] = True
-                nexts.append(region.crossed(maps.pattern, lam, one))
-        for p in nexts:
-            if p.key() not in visited:
-                visited.add(p.key())
-                queue.append(p)
+            for i in idx[np.argsort(-np.abs(lam[idx]))][:ADJACENT_TRIES].tolist():
+                queue.append((region, maps.pattern, lam, i))
     if best is None:
         return None
     return PieceSolution(u=best.u, pattern=best.pattern, maps=best.maps, cost=best.cost,
-                         iterations=it, softened=best.softened,
-                         next_piece=queue[0] if queue else None)
+                         iterations=it, softened=best.softened, next_piece=take())
 
 
 KKT_TOL = 1e-9       # relative KKT residual up to which a piece's prediction is certified

@@ -44,13 +44,19 @@ class Pattern:
 
     @classmethod
     def _of(cls, side: np.ndarray, rows: HumanRows) -> Pattern:
-        """A pattern taking ownership of a fresh int array (no copy)."""
+        """A pattern taking ownership of a fresh int array of the right shape (no copy, no
+        checks: the methods below make thousands a second)."""
         side.setflags(write=False)
-        return cls(side, rows)
+        pattern = object.__new__(cls)
+        object.__setattr__(pattern, "side", side)
+        object.__setattr__(pattern, "rows", rows)
+        return pattern
 
     @classmethod
     def from_duals(cls, duals: np.ndarray, tol: float, rows: HumanRows) -> Pattern:
         """The active pattern of a best response: rows with a nonzero dual are active."""
+        if duals.shape != (rows.count,):
+            raise ValueError(f"a pattern needs {rows.count} rows, got duals {duals.shape}")
         return cls._of(np.where(duals > tol, AT_UPPER,
                                 np.where(duals < -tol, AT_LOWER, INACTIVE)).astype(np.int_),
                        rows)
