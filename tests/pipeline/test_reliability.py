@@ -299,6 +299,8 @@ def test_ctrl_c_inside_a_command_is_one_line_and_exit_130(
 # hook sends SIGINT to the process itself when cmd_evaluate starts loading.
 _CTRL_C_AT_IMPORT = """
 import os, signal, sys
+# a shell's background job inherits SIGINT ignored (so would this child); a terminal's does not
+signal.signal(signal.SIGINT, signal.default_int_handler)
 class Hook:
     def find_spec(self, name, path=None, target=None):
         if name == "socialav.pipeline.cmd_evaluate":
