@@ -23,7 +23,10 @@ harder than the AV can follow) the gap, acceleration and top-speed rows become a
 penalty: slack t >= 0 (3N), lo - t <= G u <= hi + t (v_AV >= 0 stays hard), cost
 + w 1't + (eps/2) t't with w = ``AVParams.soft_bound_weight``. For w above the hard problem's
 multipliers the penalty is exact (the hard optimum whenever one exists); eps = SOFT_CURVATURE
-only makes DAQP's Hessian definite.
+only makes DAQP's Hessian definite. On the 9 softened QPs of the I-80-fitted commute
+(bench/soft_qps.py) eps = 1e-2 gives the pure l1 penalty's plan (Clarabel) within 1e-5; with
+1e-6, 7 of the 9 ended at DAQP's iteration limit (the slacks' curvature 1e6 times below the
+inputs'), which cost up to 34 ms a step and sent the step down the fallback ladder.
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from . import qp
 
 Solver = Literal["daqp", "osqp", "cvxpy"]
 SOLVERS: tuple[Solver, ...] = ("daqp", "osqp", "cvxpy")
-SOFT_CURVATURE = 1e-6    # on the l1 slacks t (DAQP needs a definite Hessian)
+SOFT_CURVATURE = 1e-2    # on the l1 slacks t (DAQP needs a definite Hessian; module docstring)
 PRIMAL_TOL = 1e-10       # DAQP primal tolerance on the (unit-norm) region rows
 OSQP_EPS = 1e-7          # OSQP tolerances before the exact polish
 BIG = 1e4                # |R u| <= ||u||_2 <= 22 for unit rows: a bound past BIG is infinite

@@ -1,0 +1,96 @@
+"""Bench (issue 12): the soft-bounds QPs of a real run, DAQP against Clarabel.
+
+Run: ``.venv/bin/python bench/soft_qps.py DB [--write FILE.npz]``.
+The commute at phi = pi/12 and pi/4, with the newest fit in ``DB`` as the human (as
+``socialav evaluate`` runs it), records every softened QP the controller solves (its
+``solve_soft`` calls: where the AV's own rows are jointly infeasible). Each is solved again by
+DAQP at the module's SOFT_CURVATURE and at 1e-6 (its value until this bench), and by
+Clarabel (interior point, through cvxpy) with the pure l1 penalty (no curvature on the
+slacks): status, DAQP iterations, time and max |u - u_l1|. ``--write`` keeps the QPs (H, q,
+lo, hi) for tests/controllers/test_solvers_and_optimality.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+
+import cvxpy as cp
+import numpy as np
+from socialav.controllers import piece_qp
+from socialav.controllers.piece_qp import DaqpPieceQP, PieceCost
+from socialav.pipeline.fits import human_model
+from socialav.pipeline.runs import RunConfig, run_scenario
+from socialav.pipeline.scenarios import resolve_scenarios
+
+
+def l1_reference(solver: DaqpPieceQP, cost: PieceCost, lo: np.ndarray, hi: np.ndarray
+                 ) -> np.ndarray:
+    """u of the softened QP with the pure l1 penalty, by Clarabel."""
+    soft = solver.soft
+    h, f, lo_s, hi_s = soft.data(cost, lo, hi)
+    n, nv = soft.n, h.shape[0]
+    a = np.vstack([np.eye(nv), soft.a])
+    x = cp.Variable(nv)
+    lo_ok, hi_ok = np.isfinite(lo_s), np.isfinite(hi_s)
+    chol = np.linalg.cholesky(h[:n, :n])
+    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(chol.T @ x[:n]) + f @ x),
+                         [a[lo_ok] @ x >= lo_s[lo_ok], a[hi_ok] @ x <= hi_s[hi_ok]])
+    problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+    assert x.value is not None, problem.status
+    return np.asarray(x.value)[:n]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("db", type=Path, help="DuckDB database with an IRL fit")
+    ap.add_argument("--write", type=Path, default=None, help="keep the QPs in this .npz")
+    args = ap.parse_args()
+    human = human_model(args.db, None)
+    commute = resolve_scenarios("commute")[0]
+    cases: list[tuple[DaqpPieceQP, PieceCost, np.ndarray, np.ndarray]] = []
+    original = DaqpPieceQP.solve_soft
+
+    def recording(self: DaqpPieceQP, cost: PieceCost, lo: np.ndarray, hi: np.ndarray
+                  ) -> object:
+        cases.append((self, cost, lo.copy(), hi.copy()))
+        return original(self, cost, lo, hi)
+
+    DaqpPieceQP.solve_soft = recording  # type: ignore[method-assign,assignment]
+    try:
+        for phi in (math.pi / 12, math.pi / 4):
+            run_scenario(commute, RunConfig(svo=phi, weights=human.weights,
+                                            tau_h_s=human.tau_h_s, fit_id=human.fit_id,
+                                            ds_m=human.ds_m))
+    finally:
+        DaqpPieceQP.solve_soft = original  # type: ignore[method-assign]
+    print(f"{len(cases)} softened QPs in the commute at pi/12 and pi/4 (human {human.label})")
+    refs = [l1_reference(s, c, lo, hi) for s, c, lo, hi in cases]
+    current = piece_qp.SOFT_CURVATURE
+    for eps in (current, 1e-6):
+        piece_qp.SOFT_CURVATURE = eps
+        solved, times, iters, errs = 0, [], [], []
+        for (solver, cost, lo, hi), ref in zip(cases, refs, strict=True):
+            t0 = time.perf_counter()
+            res = solver.solve_soft(cost, lo, hi)
+            times.append(1e3 * (time.perf_counter() - t0))
+            solved += res.status == "solved"
+            iters.append(res.iterations)
+            errs.append(float(np.max(np.abs(res.x - ref))) if res.ok else math.nan)
+        print(f"DAQP, SOFT_CURVATURE {eps:g}: solved {solved} of {len(cases)}; median "
+              f"{np.median(times):.2f} ms, max {max(times):.2f} ms; iterations median "
+              f"{np.median(iters):.0f}; max |u - u_l1| where solved "
+              f"{np.nanmax(errs) if solved else math.nan:.1e} m/s^2")
+    piece_qp.SOFT_CURVATURE = current
+    if args.write is not None:
+        np.savez_compressed(args.write, h=np.stack([c.h for _, c, _, _ in cases]),
+                            q=np.stack([c.q for _, c, _, _ in cases]),
+                            lo=np.stack([lo for _, _, lo, _ in cases]),
+                            hi=np.stack([hi for _, _, _, hi in cases]))
+        print(f"wrote {args.write}")
+
+
+if __name__ == "__main__":
+    main()
