@@ -104,6 +104,11 @@ def main() -> None:
     print(f"steps: median {np.median(w):.2f} ms, p99 {np.percentile(w, 99):.2f} ms, max "
           f"{w[i]:.1f} ms (its CPU {c[i]:.1f} ms); max CPU {np.nanmax(c):.1f} ms; over 20 ms "
           f"{int(np.sum(w > 20))}, over 50 ms {int(np.sum(w > 50))}")
+    at = [(float(t), r, k) for r in sweep.runs for k, t in enumerate(r.trace.av_step_s)]
+    for t, r, k in sorted(at, key=lambda x: -x[0])[:3]:
+        print(f"  {1e3 * t:.1f} ms: {r.scenario} phi {r.config.svo:.4f} step {k} of "
+              f"{r.trace.n_steps}, {int(r.trace.iterations[k])} piece QPs, CPU "
+              f"{1e3 * float(r.trace.av_step_cpu_s[k]):.1f} ms")
     print(f"waiting for a core (wall - CPU): over 5 ms {int(np.sum(wait > 5))}, over 10 ms "
           f"{int(np.sum(wait > 10))}, over 20 ms {int(np.sum(wait > 20))}; max "
           f"{np.nanmax(wait):.1f} ms")

@@ -250,7 +250,9 @@ def run_matrix(scenarios: Sequence[Scenario], configs: Sequence[RunConfig], *, w
     """All (scenario, config) runs in a stable order: in this process (``workers`` <= 1), a
     process pool, or Ray tasks (``engine="ray"``, on a local Ray or the cluster at
     ``ray_address``). ``on_batch(results)`` receives each batch of finished runs in this
-    process (the driver: the only writer of the database); ``progress(done, total)`` follows."""
+    process (the driver: the only writer of the database); ``progress(done, total)`` follows.
+    With a process pool both run in one thread of lower priority (``lower_thread_priority``),
+    and an exception there, in a run, or Ctrl-C drops the runs not yet started."""
     if engine not in ("local", "ray"):
         raise ValueError(f"engine must be local or ray, got {engine!r}")
     tasks = matrix_tasks(scenarios, configs, record_dir, record)
@@ -276,20 +278,27 @@ def run_matrix(scenarios: Sequence[Scenario], configs: Sequence[RunConfig], *, w
         for i, task in enumerate(tasks):
             finished([(i, _run_task(task))])
     else:
-        # The workers run in the threads that submit (here: they keep this thread's priority);
+        # The worker processes are forked by this thread (at submit) and keep its priority;
         # the driver's own work on each result (``on_batch``: storage, progress) runs in one
         # thread of lower priority, so it waits for a core instead of a worker's control step.
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool, \
                 ThreadPoolExecutor(max_workers=1, initializer=lower_thread_priority) as driver:
             futures = {pool.submit(_run_task, task): i for i, task in enumerate(tasks)}
             pending: list[Future[None]] = []
-            for fut in as_completed(futures):
-                pending.append(driver.submit(finished, [(futures[fut], fut.result())]))
-                for f in [f for f in pending if f.done()]:
-                    f.result()          # a storage error stops the sweep here
-                    pending.remove(f)
-            for f in pending:
-                f.result()
+            try:
+                for fut in as_completed(futures):
+                    pending.append(driver.submit(finished, [(futures[fut], fut.result())]))
+                    for f in [f for f in pending if f.done()]:
+                        f.result()      # a storage error is raised here
+                        pending.remove(f)
+                for f in pending:
+                    f.result()
+            except BaseException:
+                # a failed run or store, or Ctrl-C: the runs not yet started are dropped
+                # (leaving the pool waits for the running ones only)
+                for fut in futures:
+                    fut.cancel()
+                raise
     return [r for r in results if r is not None]
 
 

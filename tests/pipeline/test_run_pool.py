@@ -1,7 +1,7 @@
 """``run_matrix``'s local process pool (issue 12: the sweep's slowest steps waited for a core):
 the runs equal the in-process ones, the driver's work on finished runs runs in one thread of
-lower priority (Linux), a failing ``on_batch`` stops the sweep, and the workers keep BLAS to
-one thread."""
+lower priority (Linux), a failing ``on_batch`` stops the sweep (the runs not yet started are
+dropped), and the workers keep BLAS to one thread."""
 
 from __future__ import annotations
 
@@ -59,13 +59,19 @@ def test_pool_runs_equal_in_process_runs_and_their_driver_thread_runs_lower() ->
 
 
 def test_a_failing_on_batch_stops_the_pool_sweep() -> None:
-    scenarios, configs = _sweep()
+    """The error reaches the caller and the runs not yet started are dropped: of 12 runs at
+    most the two running, one queued and those finished before the error was seen end."""
+    scenarios, _ = _sweep()
+    configs = [RunConfig(svo=a) for a in np.linspace(np.pi / 24, np.pi / 4, 6)]
+    calls: list[int] = []
 
     def on_batch(batch: list[RunResult]) -> None:
+        calls.append(len(batch))
         raise OSError("disk full")
 
     with pytest.raises(OSError, match="disk full"):
         run_matrix(scenarios, configs, workers=2, on_batch=on_batch)
+    assert 1 <= len(calls) < 12
 
 
 def _blas_threads() -> list[int]:
