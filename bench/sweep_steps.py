@@ -112,6 +112,15 @@ def main() -> None:
     print(f"waiting for a core (wall - CPU): over 5 ms {int(np.sum(wait > 5))}, over 10 ms "
           f"{int(np.sum(wait > 10))}, over 20 ms {int(np.sum(wait > 20))}; max "
           f"{np.nanmax(wait):.1f} ms")
+    kinds: dict[str, int] = {}
+    for r in sweep.runs:
+        for kind, n in r.solver_stats()["fallbacks_by_kind"].items():
+            if kind != "none":
+                kinds[kind] = kinds.get(kind, 0) + n
+    br = np.concatenate([r.trace.br_error for r in sweep.runs])
+    br = br[np.isfinite(br)]
+    print(f"fallbacks {sum(kinds.values())} {kinds}; br_error <= 1e-5 on "
+          f"{100 * np.mean(br <= 1e-5):.4f}% of {br.size} certified steps, max {br.max():.1e}")
     print("\n".join(stalls))
 
 
