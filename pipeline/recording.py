@@ -493,6 +493,7 @@ def record_run(result: RunResult, out_dir: Path) -> str:
     # rec.save(path, default_blueprint=...) does, except that rerun-sdk 0.41 never
     # disconnects its stream: each recording then leaked it, with two threads (a chunk
     # batcher and a sink); a sweep's worker held two more idle threads for each run.
+    # (rerun internals: pyproject keeps rerun-sdk below 0.42 until a new version is checked)
     blueprint = rr.RecordingStream._from_native(rerun_bindings.new_blueprint(
         application_id="socialav", make_default=False, make_thread_default=False,
         default_enabled=True))
