@@ -411,14 +411,14 @@ class BestResponsePieces:
         form = maps.form
         if form is not None:            # the rows' layout kept with the form (``duals``)
             n, nb = self.rows.horizon, form.n_bi
+            pa = self._puu_solve(-check.stationarity[:n])
+            if form.idx.size == 0:
+                return pa
             az = check.az
             slack = az[:2 * n] - check.lo[:2 * n]
             k_bi = form.idx[:nb]
             rows_mu = form.mu_rows
             bound = np.where(form.mu_upper, check.hi[rows_mu], check.lo[rows_mu])
-            pa = self._puu_solve(-check.stationarity[:n])
-            if form.idx.size == 0:
-                return pa
             rhs = form.e_idx @ pa + np.concatenate([(slack[n + k_bi] - slack[k_bi]) / 2.0,
                                                     az[rows_mu] - bound])
             dmu, _ = _potrs(form.chol, rhs, lower=False)

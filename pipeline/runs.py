@@ -306,9 +306,9 @@ def lower_thread_priority(niceness: int = DRIVER_NICENESS) -> None:
     """Lower the calling thread's scheduling priority by ``niceness`` (Linux, where nice
     values are per thread: the rest of the process keeps its own; elsewhere nothing)."""
     if sys.platform.startswith("linux"):
+        tid = threading.get_native_id()
         try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(),
-                           os.getpriority(os.PRIO_PROCESS, threading.get_native_id()) + niceness)
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + niceness)
         except OSError:
             pass
 
