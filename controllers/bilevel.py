@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -123,6 +123,18 @@ class PieceSolution:
     iterations: int
     softened: bool
     next_piece: Pattern | None = None
+    # where a walk stopped by its cap resumes (``walk_pieces(resume=...)``): its queue after
+    # ``next_piece`` and the patterns it visited; None when the walk converged
+    state: WalkState | None = field(default=None, repr=False)
+
+
+@dataclass(frozen=True, eq=False)
+class WalkState:
+    """A capped walk's state (``walk_pieces``): the pieces still queued after its next one
+    and the keys of the patterns it has visited."""
+
+    queue: list[Pattern | tuple[Region, Pattern, np.ndarray, int]]
+    visited: set[bytes]
 
 
 @dataclass(frozen=True)
@@ -168,8 +180,8 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
                 solve: Callable[[PieceMaps, Region],
                                 tuple[PieceCost, qp.QPResult, bool]],
                 cost: Callable[[np.ndarray, PieceMaps], float], region_rows: slice,
-                max_iterations: int, seen: list[tuple[PieceMaps, Region]]
-                ) -> PieceSolution | None:
+                max_iterations: int, seen: list[tuple[PieceMaps, Region]],
+                resume: PieceSolution | None = None) -> PieceSolution | None:
     """Walk pieces from ``pattern`` to a local optimum of the bilevel cost, at most
     ``max_iterations`` piece QPs; None if no piece QP has a solution.
 
@@ -181,13 +193,23 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
     each of the (up to ADJACENT_TRIES) single binding rows in turn. It stops at an optimum
     interior to its piece or where no tried adjacent piece descends: a local optimum of the
     bilevel cost (``cost``: the bilevel cost of u on a piece). Every piece visited is
-    appended to ``seen`` with its region."""
+    appended to ``seen`` with its region.
+
+    ``resume``: the result of a walk that its cap stopped (``next_piece`` set): the walk goes
+    on from there, with its best piece, its queue and the pieces it visited (``pattern`` is
+    then unused), as if it had not been stopped; ``iterations`` counts this call's QPs."""
     best: PieceSolution | None = None
     # the pieces to try next, in order: a pattern, or a single-row crossing not yet made
     # (its pattern is needed only where crossing all binding rows does not descend)
-    start = pattern.normalized()
-    queue: list[Pattern | tuple[Region, Pattern, np.ndarray, int]] = [start]
-    visited = {start.key()}
+    queue: list[Pattern | tuple[Region, Pattern, np.ndarray, int]]
+    if resume is not None and resume.state is not None and resume.next_piece is not None:
+        best = resume
+        queue = [resume.next_piece, *resume.state.queue]
+        visited = resume.state.visited
+    else:
+        start = pattern.normalized()
+        queue = [start]
+        visited = {start.key()}
     it = 0
 
     def take() -> Pattern | None:
@@ -235,8 +257,10 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
                 queue.append((region, maps.pattern, lam, i))
     if best is None:
         return None
+    nxt = take()
     return PieceSolution(u=best.u, pattern=best.pattern, maps=best.maps, cost=best.cost,
-                         iterations=it, softened=best.softened, next_piece=take())
+                         iterations=it, softened=best.softened, next_piece=nxt,
+                         state=None if nxt is None else WalkState(queue, visited))
 
 
 KKT_TOL = 1e-9       # relative KKT residual up to which a piece's prediction is certified

@@ -34,8 +34,9 @@ affine inequalities in u):
   and the step after a probe won, walks instead from the pattern delayed by one of
   PROBE_DELAYS (the better optima at cruise keep the kinks a few steps later; after a loss
   the next delay in turn). One second walk a step; it stops after ALT_MAX_QPS piece QPs
-  unless it is already cheaper, then runs to convergence, and is certified only when its
-  piece's predicted cost wins. A screen (``_egoistic_may_win``, every SCREEN_STEPS steps:
+  unless it is already cheaper, then resumes where it stopped (its queue and visited pieces
+  kept: ``walk_pieces(resume=...)``) to convergence, and is certified only when its piece's
+  predicted cost wins. A screen (``_egoistic_may_win``, every SCREEN_STEPS steps:
   the egoistic plan's cost, or its piece optimum's cost where that optimum lies inside its
   region) decides whether the search also runs from the egoistic plan (always when the warm search
   fails); the cheapest certified plan is kept. The screen takes the egoistic plan's best
@@ -233,9 +234,11 @@ class StackelbergController:
         return u
 
     def _solve_from(self, pattern: Pattern, av: AVInstant, hum: HumanInstant,
-                    limit: int | None = None) -> PieceSolution | None:
+                    limit: int | None = None, resume: PieceSolution | None = None
+                    ) -> PieceSolution | None:
         """The piece walk from ``pattern`` (``bilevel.walk_pieces``), at most ``limit``
-        (default ``max_piece_iterations``) piece QPs; its pieces are kept for this step."""
+        (default ``max_piece_iterations``) piece QPs, or a capped walk ``resume`` continued;
+        its pieces are kept for this step."""
 
         def solve(maps: PieceMaps, region: Region) -> tuple[PieceCost, qp.QPResult, bool]:
             cost_qp = self.costs.piece(maps.vh0, maps.Vh, av.ce)
@@ -246,7 +249,7 @@ class StackelbergController:
                            lambda u, maps: self.costs.total(av.ce, u, maps.human_speeds(u)),
                            self.avqp.rows.extra,
                            self.max_piece_iterations if limit is None else limit,
-                           self._step_pieces)
+                           self._step_pieces, resume)
 
     def _walk(self, pattern: Pattern, av: AVInstant, hum: HumanInstant,
               limit: int | None = None) -> tuple[Candidate | None, int]:
@@ -460,7 +463,9 @@ class StackelbergController:
     def _alternative_walk(self, start: Pattern, first: Pattern, cand: Candidate,
                           av: AVInstant, hum: HumanInstant) -> tuple[Candidate | None, int]:
         """A second walk, from ``start``: at most ALT_MAX_QPS piece QPs, then, if it is
-        already cheaper than ``cand`` (the walk from ``first``), on to convergence. Returns
+        already cheaper than ``cand`` (the walk from ``first``), resumed to convergence (a
+        fresh walk from its next piece, as before, re-solved the pieces around its best one:
+        commute steps of 10 or more piece QPs 224 -> 97, stop-and-go 59 -> 11). Returns
         the candidate if it beats ``cand`` (else None) and the piece QPs solved. Only a walk
         that beats ``cand`` at its piece's predicted cost is certified (a losing one is
         dropped uncertified: where the prediction holds, which the certificate checks to
@@ -476,7 +481,8 @@ class StackelbergController:
             return None, iterations
         sols = [sol]
         if sol.next_piece is not None:
-            more = self._solve_from(sol.next_piece, av, hum)
+            # the cut walk resumed where it stopped (its queue and visited pieces kept)
+            more = self._solve_from(sol.next_piece, av, hum, resume=sol)
             iterations += 1 if more is None else more.iterations
             if more is not None and more.cost < sol.cost:
                 sols.insert(0, more)

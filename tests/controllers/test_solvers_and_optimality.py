@@ -318,3 +318,46 @@ def test_the_second_start_follows_the_speeds_and_a_winning_probe_repeats() -> No
             probe = [PROBE_DELAYS[index]] if len(seen) == 1 or won else []
             assert seen[-1] == (probe or ([-1] if expect_shift else [])), seen
         assert expect_shift or len(seen[0]) == 1
+
+
+def _walk_start(ctrl: StackelbergController, av_x0: np.ndarray, h_x0: np.ndarray,
+                pv: np.ndarray) -> tuple[Pattern, object, object]:
+    """The instant's data and the pattern of the egoistic plan's best response (a walk's
+    start, as ``plan`` uses it)."""
+    av, hum = ctrl.avqp.instant(av_x0, pv), ctrl._human_instant(av_x0, h_x0, pv)
+    u_ego, _, _, _ = ctrl.egoistic.solve_inputs(av_x0, pv)
+    br = ctrl.human.plan(h_x0, ctrl.model.predict(av_x0, u_ego, pv)[:, 1])
+    assert br.duals is not None
+    return ctrl.pieces.pattern_of(br.duals), av, hum
+
+
+def test_a_capped_walk_resumed_ends_where_the_whole_walk_ends() -> None:
+    """A walk cut at 2 piece QPs and resumed (``walk_pieces(resume=...)``, as the second
+    walks are) until it converges visits the same pieces as the walk run in one go: the
+    same plan, cost and number of piece QPs. A fresh walk from the cut walk's next piece
+    (before) re-solved pieces the cut walk had already visited."""
+    rng = np.random.default_rng(7)
+    states = [random_state(rng) for _ in range(12)] + degenerate_states()
+    resumed_any = 0
+    for av_x0, h_x0, pv in states:
+        ctrl = make()
+        start, av, hum = _walk_start(ctrl, av_x0, h_x0, pv)
+        whole = ctrl._solve_from(start, av, hum, 30)
+        if whole is None:
+            continue
+        ctrl = make()
+        start, av, hum = _walk_start(ctrl, av_x0, h_x0, pv)
+        part = ctrl._solve_from(start, av, hum, 2)
+        assert part is not None
+        total = part.iterations
+        while part.next_piece is not None and total < 30:
+            resumed_any += 1
+            more = ctrl._solve_from(part.next_piece, av, hum, 2, resume=part)
+            assert more is not None and more.cost <= part.cost
+            part = more
+            total += part.iterations
+        assert total == whole.iterations
+        assert part.pattern.key() == whole.pattern.key()
+        np.testing.assert_allclose(part.u, whole.u, atol=1e-9)
+        assert abs(part.cost - whole.cost) <= 1e-9 * (1.0 + abs(whole.cost))
+    assert resumed_any >= 3        # the cut happened on enough of the states to test it
