@@ -2,14 +2,16 @@
 nested baseline, and where a step's time goes.
 
 Run: ``.venv/bin/python bench/controller.py [--steps K] [--backend-steps K] [--baseline K]
-[--angle-steps K]``. Single-threaded BLAS throughout (threadpoolctl). Prints
+[--angle-steps K] [--repeats K]``. Single-threaded BLAS throughout (threadpoolctl). Prints
 
 1. one table over the commute and a stop-and-go profile (PV 0-15 m/s with 8 s standstills) at
    phi = pi/4 for solver = daqp / osqp / cvxpy: per-step wall time (median, p99, max), per-step
    CPU time (process time, less sensitive to other load on the machine), piece QPs per step,
    fallbacks, rejected walks, max br_error, the share of steps with br_error <= 1e-5, and the
    share of certified best responses that the KKT check of a prediction gave (the rest were
-   re-solves of the human's QP);
+   re-solves of the human's QP); then the DAQP runs of the full profiles repeated
+   (``--repeats``, default 3): each run's p99 (the machine's run-to-run noise) and the p99 of
+   each step's fastest run;
 2. the per-piece breakdown of a DAQP step (piece maps, region, piece QP, KKT check of a
    prediction, re-solve of the human's QP, the egoistic screen's unpolished DAQP solve,
    rest; "piece maps" includes building a piece's pattern-only part when the cache misses,
@@ -160,6 +162,27 @@ def backend_table(profiles: dict[str, np.ndarray], solvers: tuple[str, ...] = ("
                   f"{np.nanmax(br) if fin.any() else float('nan'):10.2g} "
                   f"{np.mean(fin & (br <= 1e-5)):8.4f} {kkt_share:8.3f}  {fallback_counts(tr)}",
                   flush=True)
+
+
+def repeat_p99(profiles: dict[str, np.ndarray], runs: int) -> None:
+    """The DAQP runs of section 1 repeated: a closed loop is deterministic (the same steps,
+    piece QPs and plans on every run, checked), so the run-to-run spread of the p99 is this
+    machine's noise, and the p99 of each step's fastest of ``runs`` runs the controller's
+    own cost with most of that noise taken out."""
+    for name, pv in profiles.items():
+        times, first = [], None
+        for _ in range(runs):
+            tr, _, _ = run(pv, PHI, "daqp")
+            if first is None:
+                first = tr.iterations
+            elif not np.array_equal(first, tr.iterations):
+                raise RuntimeError(f"{name}: a repeated run took other piece QPs")
+            times.append(tr.av_step_s * 1e3)
+        ms = np.array(times)
+        each = " / ".join(f"{np.percentile(t, 99):.2f}" for t in ms)
+        fastest = ms.min(axis=0)
+        print(f"daqp   {name}: p99 of {runs} runs {each} ms; of each step's fastest run: median "
+              f"{np.median(fastest):.2f} ms, p99 {np.percentile(fastest, 99):.2f} ms", flush=True)
 
 
 def breakdown(profiles: dict[str, np.ndarray]) -> None:
@@ -343,6 +366,8 @@ def main() -> None:
                     help="steps of each profile for the osqp and cvxpy backends")
     ap.add_argument("--baseline", type=int, default=50, help="states for the nested baseline")
     ap.add_argument("--angle-steps", type=int, default=600, help="steps of the angle runs")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="DAQP runs of the full profiles for the p99 spread (1: none)")
     args = ap.parse_args()
     full = commute_profile()
     commute = full[:args.steps + 1] if args.steps else full[:]
@@ -358,6 +383,8 @@ def main() -> None:
         windows = {f"commute[{BACKEND_START}:+{k}]": full[BACKEND_START:BACKEND_START + k + 1],
                    f"stop-go[100:+{k}]": stop_go[100:100 + k + 1]}
         backend_table(windows, solvers=("daqp", "osqp", "cvxpy"), header=False)
+        if args.repeats > 1:
+            repeat_p99({"commute": commute, "stop-go": profiles["stop-go"]}, args.repeats)
         breakdown(profiles)
         optimality(commute, args.baseline)
         angles_run(commute[:args.angle_steps + 1])
