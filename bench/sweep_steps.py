@@ -1,6 +1,7 @@
 """Bench (issue 12): the control steps of the full default sweep as its target reads them
 (commute + every NGSIM leader in ``DB`` x the paper's four angles, recordings on, 2 workers,
-the runs stored), with a stall detector beside it.
+the runs stored), with a stall detector beside it, and the runs with the slowest steps run
+again alone.
 
 Run: ``.venv/bin/python bench/sweep_steps.py DB [--limit K] [--workers 2]``.
 The sweep is ``run_sweep`` as ``socialav evaluate --scenario commute,ngsim --workers 2
@@ -14,6 +15,10 @@ Each sleeps 2 ms at a time and records every gap over 20 ms, with its core's ste
 (/proc/stat: time the host of a virtual machine ran something else on that virtual core). A
 gap seen at the highest priority is a stall of that core, not the sweep's own doing: a step
 as slow as such a gap was most likely caught in it.
+
+After the sweep, the runs with a step over RERUN_MS run again in this process, alone and
+without recordings (``rerun_slowest``): a run is deterministic, so its slow step's time again
+says how much of it was the controller's work.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 from socialav.pipeline.evaluate import PAPER_SVO, run_sweep
+from socialav.pipeline.runs import RunResult, run_scenario
+from socialav.pipeline.scenarios import resolve_scenarios
 
 # A detector (``python -c DETECTOR CPU``), pinned to core CPU: it polls until its stdin
 # closes, then prints.
@@ -94,6 +101,7 @@ def main() -> None:
         finally:
             wall = time.perf_counter() - t0
             stalls = [d.communicate("")[0].strip() for d in detectors]
+        reruns = rerun_slowest(sweep.runs, db, scen)
     runs = [r for r in sweep.runs if r.config.svo > 0.0]     # phi = 0 plans skip the walk
     w = np.concatenate([r.trace.av_step_s for r in sweep.runs]) * 1e3
     c = np.concatenate([r.trace.av_step_cpu_s for r in sweep.runs]) * 1e3
@@ -122,6 +130,46 @@ def main() -> None:
     print(f"fallbacks {sum(kinds.values())} {kinds}; br_error <= 1e-5 on "
           f"{100 * np.mean(br <= 1e-5):.4f}% of {br.size} certified steps, max {br.max():.1e}")
     print("\n".join(stalls))
+    if reruns:
+        print(f"the {len(reruns)} runs with a step over {RERUN_MS:.0f} ms run again, alone "
+              f"(a run is deterministic: the same piece QPs, checked):")
+        fast = {}
+        for r, again in reruns:
+            k = int(np.argmax(r.trace.av_step_s))
+            fast[id(r)] = np.minimum(r.trace.av_step_s, again.trace.av_step_s)
+            print(f"  {r.scenario} phi {r.config.svo:.4f} step {k}: "
+                  f"{1e3 * r.trace.av_step_s[k]:.1f} ms in the sweep, "
+                  f"{1e3 * again.trace.av_step_s[k]:.2f} ms again; the run's "
+                  f"slowest step again {1e3 * again.trace.av_step_s.max():.1f} ms")
+        best = max(float(fast.get(id(r), r.trace.av_step_s).max()) for r in sweep.runs)
+        print(f"max step over the sweep with those runs' steps at the faster of the two times: "
+              f"{1e3 * best:.1f} ms")
+
+
+# Runs with a step slower than this are run again after the sweep (``rerun_slowest``).
+RERUN_MS = 20.0
+RERUN_MAX = 12
+
+
+def rerun_slowest(runs: list[RunResult], db: Path, scen: str
+                  ) -> list[tuple[RunResult, RunResult]]:
+    """The runs (at most RERUN_MAX, slowest first) with a step over RERUN_MS, each run again
+    in this process without a recording, with the detectors stopped. A run is deterministic,
+    so a step that is slow in the sweep and fast again was slowed by the machine (a core's
+    stall, another process), not by the controller's own work."""
+    slow = sorted((r for r in runs if r.trace.av_step_s.max() * 1e3 > RERUN_MS),
+                  key=lambda r: -float(r.trace.av_step_s.max()))[:RERUN_MAX]
+    if not slow:
+        return []
+    by_name = {sc.name: sc for sc in resolve_scenarios(scen, db=db)}
+    out = []
+    for r in slow:
+        again = run_scenario(by_name[r.scenario], r.config)
+        if not np.array_equal(again.trace.iterations, r.trace.iterations):
+            raise RuntimeError(f"{r.scenario} phi {r.config.svo}: the run again took other "
+                               "piece QPs")
+        out.append((r, again))
+    return out
 
 
 if __name__ == "__main__":
