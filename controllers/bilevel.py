@@ -205,7 +205,7 @@ def walk_pieces(pieces: BestResponsePieces, hum: HumanInstant, pattern: Pattern,
     if resume is not None and resume.state is not None and resume.next_piece is not None:
         best = resume
         queue = [resume.next_piece, *resume.state.queue]
-        visited = resume.state.visited
+        visited = set(resume.state.visited)     # ``resume`` itself stays as it was
     else:
         start = pattern.normalized()
         queue = [start]
