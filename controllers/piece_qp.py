@@ -118,6 +118,23 @@ class SoftBounds:
         return qp.QPResult(x=x[:n].copy(), y=np.concatenate([y[:n], y_g]), status=status,
                            iterations=iterations, polished=False)
 
+    def l1_reference(self, cost: PieceCost, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """u of the softened QP with the pure l1 penalty (no curvature on the slacks t), by
+        Clarabel's interior point through cvxpy: an independent solver of the same rows, the
+        reference for the backends' answers (tests, bench/soft_qps.py)."""
+        h, f, lo_s, hi_s = self.data(cost, lo, hi)
+        n, nv = self.n, h.shape[0]
+        a = np.vstack([np.eye(nv), self.a])
+        x = cp.Variable(nv)
+        chol = np.linalg.cholesky(h[:n, :n])
+        lo_ok, hi_ok = np.isfinite(lo_s), np.isfinite(hi_s)
+        problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(chol.T @ x[:n]) + f @ x),
+                             [a[lo_ok] @ x >= lo_s[lo_ok], a[hi_ok] @ x <= hi_s[hi_ok]])
+        problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
+        if problem.status != "optimal" or x.value is None:
+            raise RuntimeError(f"Clarabel on the l1-softened QP: {problem.status}")
+        return np.asarray(x.value[:n])
+
 
 class DaqpPieceQP:
     """DAQP on the dense QP (``qp.solve_dense``); a soft-optimal exit is not "solved"."""

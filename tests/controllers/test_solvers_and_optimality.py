@@ -197,26 +197,6 @@ def test_soft_bounds_are_an_exact_l1_penalty() -> None:
     assert np.all(np.abs(plan.u_av) <= 4.0 + 1e-9)
 
 
-def _l1_reference(solver: object, cost: PieceCost, lo: np.ndarray, hi: np.ndarray
-                  ) -> np.ndarray:
-    """The softened QP's u with the pure l1 penalty (no curvature on the slacks t), by
-    Clarabel's interior point through cvxpy: an independent solver of the same rows."""
-    import cvxpy as cp
-
-    soft = solver.soft  # type: ignore[attr-defined]
-    h, f, lo_s, hi_s = soft.data(cost, lo, hi)
-    n, nv = soft.n, h.shape[0]
-    a = np.vstack([np.eye(nv), soft.a])
-    x = cp.Variable(nv)
-    chol = np.linalg.cholesky(h[:n, :n])
-    lo_ok, hi_ok = np.isfinite(lo_s), np.isfinite(hi_s)
-    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(chol.T @ x[:n]) + f @ x),
-                         [a[lo_ok] @ x >= lo_s[lo_ok], a[hi_ok] @ x <= hi_s[hi_ok]])
-    problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
-    assert problem.status == "optimal"
-    return np.asarray(x.value[:n])
-
-
 # The softened QPs (H, q, lo, hi) that the commute at pi/12 and pi/4 solved with the human
 # fitted on ../shared/data's I-80 events (bench/soft_qps.py DB --write: the AV's rows jointly
 # infeasible behind a braking PV, at steps 1414-1436 and 5384).
@@ -234,7 +214,7 @@ def test_daqp_solves_a_real_runs_softened_qps_as_the_l1_penalty() -> None:
         cost = PieceCost(h=h, q=q, w=np.zeros((0, N)))
         soft = solver.solve_soft(cost, lo, hi)
         assert soft.status == "solved"
-        np.testing.assert_allclose(soft.x, _l1_reference(solver, cost, lo, hi), atol=1e-4)
+        np.testing.assert_allclose(soft.x, solver.soft.l1_reference(cost, lo, hi), atol=1e-4)
 
 
 def test_rejected_walks_are_on_the_plan_and_reset_clears_the_counters() -> None:
