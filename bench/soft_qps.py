@@ -17,30 +17,12 @@ import math
 import time
 from pathlib import Path
 
-import cvxpy as cp
 import numpy as np
 from socialav.controllers import piece_qp
 from socialav.controllers.piece_qp import DaqpPieceQP, PieceCost
 from socialav.pipeline.fits import human_model
 from socialav.pipeline.runs import RunConfig, run_scenario
 from socialav.pipeline.scenarios import resolve_scenarios
-
-
-def l1_reference(solver: DaqpPieceQP, cost: PieceCost, lo: np.ndarray, hi: np.ndarray
-                 ) -> np.ndarray:
-    """u of the softened QP with the pure l1 penalty, by Clarabel."""
-    soft = solver.soft
-    h, f, lo_s, hi_s = soft.data(cost, lo, hi)
-    n, nv = soft.n, h.shape[0]
-    a = np.vstack([np.eye(nv), soft.a])
-    x = cp.Variable(nv)
-    lo_ok, hi_ok = np.isfinite(lo_s), np.isfinite(hi_s)
-    chol = np.linalg.cholesky(h[:n, :n])
-    problem = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(chol.T @ x[:n]) + f @ x),
-                         [a[lo_ok] @ x >= lo_s[lo_ok], a[hi_ok] @ x <= hi_s[hi_ok]])
-    problem.solve(solver="CLARABEL", tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10)
-    assert x.value is not None, problem.status
-    return np.asarray(x.value)[:n]
 
 
 def main() -> None:
@@ -67,7 +49,11 @@ def main() -> None:
     finally:
         DaqpPieceQP.solve_soft = original  # type: ignore[method-assign]
     print(f"{len(cases)} softened QPs in the commute at pi/12 and pi/4 (human {human.label})")
-    refs = [l1_reference(s, c, lo, hi) for s, c, lo, hi in cases]
+    if not cases:
+        print("no softened QP to compare (the AV's rows were never jointly infeasible); the "
+              "test keeps the 9 QPs of tests/controllers/data/soft_qps.npz")
+        return
+    refs = [s.soft.l1_reference(c, lo, hi) for s, c, lo, hi in cases]
     current = piece_qp.SOFT_CURVATURE
     for eps in (current, 1e-6):
         piece_qp.SOFT_CURVATURE = eps
