@@ -40,9 +40,19 @@ def _table(doc: dict) -> str:
             f" {m['teleports']:4d} {_num(run['timing_s']['wall'], '7.1f')}")
     if doc["runs"]:
         first = doc["runs"][0]
-        lines.append(f"  ring {first['ring_length_m']:.2f} m, {first['n_vehicles']} vehicles, "
-                     f"humans {first['human']['spec']}, warm-up {first['warmup_s']:g} s, "
-                     f"FollowerStopper U {first['command_speed_mps']:.2f} m/s")
+        info = first["network_info"]
+        where = (f"ring {first['ring_length_m']:.2f} m, {first['n_vehicles']} vehicles"
+                 if first["network"] == "ring" else
+                 f"merge {info['main_line_built_m']:.0f} m, highway {info['highway_veh_h']:g} "
+                 f"veh/h, ramp {info['ramp_veh_h']:g} veh/h")
+        lines.append(f"  {where}, humans {first['human']['spec']}, warm-up "
+                     f"{first['warmup_s']:g} s, FollowerStopper U "
+                     f"{first['command_speed_mps']:.2f} m/s")
+        if first["network"] == "merge":
+            lines.append("  " + "; ".join(
+                f"{r['av_controller']} {r['av_share']:.3f} seed {r['seed']}: "
+                f"{r['metrics']['vehicles_inserted']} inserted, "
+                f"{r['metrics']['insertion_backlog']} waiting" for r in doc["runs"]))
     return "\n".join(lines)
 
 
@@ -50,7 +60,7 @@ def register(app: typer.Typer) -> None:
     @app.command("sumo")
     def sumo(
         network: Annotated[str, typer.Option(
-            help="ring (merge and FILE.sumocfg are planned).")] = "ring",
+            help="ring or merge (FILE.sumocfg is planned).")] = "ring",
         vehicles: Annotated[int, typer.Option(help="Vehicles on the ring, >= 2.")] = 22,
         ring_length_m: Annotated[float, typer.Option(
             "--ring-length-m", help="The ring's nominal length [m] (the built one is "
@@ -96,12 +106,17 @@ def register(app: typer.Typer) -> None:
             "a uniform draw in [-J, J] m.")] = 1.0,
         solver: Annotated[str, typer.Option(help="The Stackelberg AV's QP backend.")]
         = "daqp",
+        highway_veh_h: Annotated[float | None, typer.Option(
+            "--highway-veh-h", help="The merge's highway demand [veh/h] (default 2000).")]
+        = None,
+        ramp_veh_h: Annotated[float | None, typer.Option(
+            "--ramp-veh-h", help="The merge's ramp demand [veh/h] (default 300).")] = None,
         db: DbOption = Path(DEFAULT_DB),
         store: Annotated[bool, typer.Option(help="Store the runs in the database.")] = True,
         as_json: Annotated[bool, typer.Option("--json", help="Print one JSON document.")]
         = False,
     ) -> None:
-        """AV controllers in a SUMO ring among SUMO's own drivers."""
+        """AV controllers in a SUMO ring or merge among SUMO's own drivers."""
         with user_errors(), stderr_progress("sumo") as progress:
             check_db_path(db)
             workers = check_workers(workers)
@@ -111,7 +126,8 @@ def register(app: typer.Typer) -> None:
                 av_model=av_model, seeds=seeds, steps=steps, warmup_s=warmup_s,
                 workers=workers, solver=solver, ssm=ssm, store=store, adapt=adapt,
                 engine=engine, record_dir=None if no_record else record, preview=preview,
-                engage_s=engage_s, jitter_m=jitter_m, progress=progress)
+                engage_s=engage_s, jitter_m=jitter_m, highway_veh_h=highway_veh_h,
+                ramp_veh_h=ramp_veh_h, progress=progress)
         doc = result.to_dict()
         if as_json:
             echo_json(doc)

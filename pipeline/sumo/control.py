@@ -156,9 +156,10 @@ def routes_xml(job: SumoJob) -> str:
     return "\n".join(lines) + "\n"
 
 
-def make_av(job: SumoJob, model: LongitudinalModel) -> Follower:
+def make_av(job: SumoJob | Any, model: LongitudinalModel) -> Follower:
     """The AV's controller: the Stackelberg AV at the job's angle believing ``av_model``, or
-    a baseline / user class; FollowerStopper runs at the job's command speed."""
+    a baseline / user class; FollowerStopper runs at the job's command speed. ``job`` is any
+    run record with the ``SumoJob`` fields used here (the merge's ``MergeJob`` too)."""
     v_l = job.network.speed_limit_mps
     if job.av_controller == STACKELBERG:
         return AVFollower(StackelbergController.from_human(job.av_model, job.svo, v_l,
@@ -169,7 +170,8 @@ def make_av(job: SumoJob, model: LongitudinalModel) -> Follower:
     return follower
 
 
-def sumo_args(job: SumoJob, routes: Path, ssm_file: Path) -> list[str]:
+def sumo_args(job: SumoJob | Any, routes: Path, ssm_file: Path) -> list[str]:
+    """SUMO's command line of a run (module docstring): collisions warned, no teleports."""
     args = ["sumo", "-n", str(job.network.net_file), "-r", str(routes),
             "--step-length", str(DT_S), "--seed", str(job.seed), "--no-step-log", "true",
             "--no-warnings", "true", "--collision.action", "warn",
@@ -189,7 +191,7 @@ def _ring_position(ring: RingNetwork, edge: str, front_m: float) -> float:
 
 
 @dataclass(frozen=True)
-class _Preview:
+class LeaderPreview:
     """The leader preview v_L[0..N] (module docstring)."""
 
     horizon: int
@@ -202,25 +204,35 @@ class _Preview:
         return np.clip(speed_mps + slope * ramp, 0.0, self.speed_limit_mps)
 
 
-def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
-             follower: Follower, accel_state_mps2: float, preview: _Preview) -> float:
-    """One AV's decision at step k, applied to SUMO (module docstring); returns the new
-    acceleration state of its lagged model."""
-    n = out.speed_mps.shape[1]
-    lead, back = (slot + 1) % n, (slot - 1) % n
-    lead_v = float(out.speed_mps[k, lead])
-    state = np.array([out.gap_m[k, slot], out.speed_mps[k, slot], accel_state_mps2])
-    behind = np.array([out.gap_m[k, back], out.speed_mps[k, back], out.accel_mps2[k, back]])
+def decide_and_apply(veh: Any, vid: str, follower: Follower, state: np.ndarray,
+                     lead: tuple[float, float], behind: np.ndarray, preview: LeaderPreview
+                     ) -> tuple[float, float, str | None]:
+    """One AV's decision from its ``state`` and its leader's (speed, acceleration), applied to
+    SUMO (module docstring): (the new acceleration state of its lagged model, the decision's
+    time [s], its fallback kind or None)."""
+    lead_v, lead_a = lead
     td = time.perf_counter()
-    decision = follower.decide(state, Ahead(lead_v, preview(lead_v, out.accel_mps2[k, lead])),
-                               behind)
-    out.decision_s[k, j] = time.perf_counter() - td
-    if decision.fallback:
-        out.fallbacks[decision.fallback] = out.fallbacks.get(decision.fallback, 0) + 1
+    decision = follower.decide(state, Ahead(lead_v, preview(lead_v, lead_a)), behind)
+    spent = time.perf_counter() - td
     nxt, _ = follower.advance(state, decision.u_mps2, lead_v, DT_S)
     v_next = max(float(nxt[1]), 0.0)
     veh.setAcceleration(vid, (v_next - float(state[1])) / DT_S, DT_S)
-    return float(nxt[2])
+    return float(nxt[2]), spent, decision.fallback or None
+
+
+def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
+             follower: Follower, accel_state_mps2: float, preview: LeaderPreview) -> float:
+    """One AV's decision at step k on the ring; returns its model's new acceleration state."""
+    n = out.speed_mps.shape[1]
+    lead, back = (slot + 1) % n, (slot - 1) % n
+    state = np.array([out.gap_m[k, slot], out.speed_mps[k, slot], accel_state_mps2])
+    behind = np.array([out.gap_m[k, back], out.speed_mps[k, back], out.accel_mps2[k, back]])
+    a_next, out.decision_s[k, j], fallback = decide_and_apply(
+        veh, vid, follower, state, (float(out.speed_mps[k, lead]),
+                                    float(out.accel_mps2[k, lead])), behind, preview)
+    if fallback:
+        out.fallbacks[fallback] = out.fallbacks.get(fallback, 0) + 1
+    return a_next
 
 
 def simulate(job: SumoJob) -> SimTrace:
@@ -237,7 +249,7 @@ def simulate(job: SumoJob) -> SimTrace:
                    accel_mps2=np.zeros(shape), gap_m=np.zeros(shape),
                    odometer_m=np.zeros(shape), fuel_mg_s=np.zeros(shape),
                    decision_s=np.full((steps + 1, len(avs)), np.nan))
-    preview = _Preview(model.horizon, job.preview, job.network.speed_limit_mps)
+    preview = LeaderPreview(model.horizon, job.preview, job.network.speed_limit_mps)
     engage_k = int(round(job.engage_s / DT_S))
     t_start = time.perf_counter()
     sumo_s = ctrl_s = 0.0

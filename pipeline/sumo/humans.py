@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field
 from xml.sax.saxutils import quoteattr
 
+import numpy as np
+
 from ..errors import InputError
 
 VEHICLE_LENGTH_M = 5.0
@@ -123,3 +125,21 @@ def uniform_equilibrium_speed(human: HumanDriver, gap_m: float, speed_limit_mps:
         else:
             hi = mid
     return min(lo, speed_limit_mps)
+
+
+def critical_speed(human: HumanDriver, speed_limit_mps: float) -> float:
+    """The speed [m/s] of the humans' largest steady-state flow v / (gap_e(v) + length) on one
+    lane (the road's capacity): IDM and EIDM with gap_e(v) = (s0 + v T) / sqrt(1 - (v /
+    v0)^delta), Krauss with gap_e = minGap + v tau (largest at the speed limit). On a 1 cm/s
+    grid; the speed limit when the flow grows all the way to it."""
+    tau, s0 = human.float_attr("tau", 1.0), human.min_gap_m
+    v0 = speed_limit_mps * human.float_attr("speedFactor", 1.0)
+    v = np.arange(0.01, min(v0, speed_limit_mps), 0.01)
+    if v.size == 0:
+        return speed_limit_mps
+    if human.model == "Krauss":
+        gap = s0 + v * tau
+    else:
+        delta = human.float_attr("delta", 4.0)
+        gap = (s0 + v * tau) / np.sqrt(np.maximum(1.0 - (v / v0) ** delta, 1e-12))
+    return float(v[int(np.argmax(v / (gap + VEHICLE_LENGTH_M)))])

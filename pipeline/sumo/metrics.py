@@ -47,35 +47,39 @@ def warmup_index(t_s: np.ndarray, warmup_s: float) -> int:
     return int(np.searchsorted(t_s, warmup_s - 1e-9))
 
 
+def series_metrics(g: np.ndarray, v: np.ndarray, a: np.ndarray, v_ahead: np.ndarray,
+                   distance_m: float, settings: MetricSettings = DEFAULT_METRIC_SETTINGS
+                   ) -> VehicleMetrics:
+    """The studies' metrics of one vehicle's series: bumper gap (NaN where it had no leader),
+    speed, SUMO's acceleration, the speed of the vehicle ahead, and the distance it drove."""
+    moving = v >= MIN_SPEED_FOR_HEADWAY_MPS
+    finite = np.isfinite(g)
+    th = float(np.mean(g[moving & finite] / v[moving & finite])) if (
+        moving & finite).any() else math.nan
+    safety = safety_figures(g, v, v_ahead, DT_S, ttc_threshold_s=settings.ttc_threshold_s)
+    fuel = fuel_figures(settings.fuel, v, a, distance_m, DT_S,
+                        min_distance_m=settings.min_distance_for_fuel_rate_m)
+    return VehicleMetrics(
+        mean_gap_m=float(np.mean(g[finite])) if finite.any() else math.nan,
+        mean_time_headway_s=th,
+        min_gap_m=float(np.min(g[finite])) if finite.any() else math.nan,
+        n_headway_excluded=int((~moving).sum()), min_ttc_s=safety.min_ttc_s,
+        tet_s=safety.tet_s, tit_s2=safety.tit_s2, max_drac_mps2=safety.max_drac_mps2,
+        n_collision_steps=safety.n_collision_steps, rms_accel_mps2=rms_accel_mps2(a),
+        rms_jerk_mps3=rms_jerk_mps3(a, DT_S), fuel_ml=fuel.fuel_ml,
+        fuel_l_per_100km=fuel.fuel_l_per_100km, distance_m=fuel.distance_m,
+        n_fuel_clipped=fuel.n_clipped)
+
+
 def vehicle_metrics(trace: SimTrace, job: SumoJob, k0: int,
                     settings: MetricSettings = DEFAULT_METRIC_SETTINGS
                     ) -> dict[str, VehicleMetrics]:
-    """Each vehicle's studies' metrics over samples k0.. (module docstring)."""
+    """Each ring vehicle's studies' metrics over samples k0.. (module docstring)."""
     ahead = np.roll(trace.speed_mps, -1, axis=1)
-    out: dict[str, VehicleMetrics] = {}
-    for i, name in enumerate(job.vehicle_ids):
-        g = trace.gap_m[k0:, i]
-        v, a = trace.speed_mps[k0:, i], trace.accel_mps2[k0:, i]
-        moving = v >= MIN_SPEED_FOR_HEADWAY_MPS
-        finite = np.isfinite(g)
-        th = float(np.mean(g[moving & finite] / v[moving & finite])) if (
-            moving & finite).any() else math.nan
-        safety = safety_figures(g, v, ahead[k0:, i], DT_S,
-                                ttc_threshold_s=settings.ttc_threshold_s)
-        distance = float(trace.odometer_m[-1, i] - trace.odometer_m[k0, i])
-        fuel = fuel_figures(settings.fuel, v, a, distance, DT_S,
-                            min_distance_m=settings.min_distance_for_fuel_rate_m)
-        out[name] = VehicleMetrics(
-            mean_gap_m=float(np.mean(g[finite])) if finite.any() else math.nan,
-            mean_time_headway_s=th,
-            min_gap_m=float(np.min(g[finite])) if finite.any() else math.nan,
-            n_headway_excluded=int((~moving).sum()), min_ttc_s=safety.min_ttc_s,
-            tet_s=safety.tet_s, tit_s2=safety.tit_s2, max_drac_mps2=safety.max_drac_mps2,
-            n_collision_steps=safety.n_collision_steps, rms_accel_mps2=rms_accel_mps2(a),
-            rms_jerk_mps3=rms_jerk_mps3(a, DT_S), fuel_ml=fuel.fuel_ml,
-            fuel_l_per_100km=fuel.fuel_l_per_100km, distance_m=fuel.distance_m,
-            n_fuel_clipped=fuel.n_clipped)
-    return out
+    return {name: series_metrics(
+        trace.gap_m[k0:, i], trace.speed_mps[k0:, i], trace.accel_mps2[k0:, i], ahead[k0:, i],
+        float(trace.odometer_m[-1, i] - trace.odometer_m[k0, i]), settings)
+        for i, name in enumerate(job.vehicle_ids)}
 
 
 def ssm_figures(xml_text: str | None) -> dict[str, float | None]:

@@ -34,15 +34,18 @@ def _finite(value: Any) -> Any:
 
 @dataclass(frozen=True)
 class SumoRunResult:
-    """One SUMO run: what it ran (the JSON's names), its per-run ``metrics``, each vehicle's
+    """One SUMO run: what it ran (the JSON's names; ``ring_length_m`` None off the ring, where
+    ``network_info`` gives the network's settings and lengths as built), its per-run
+    ``metrics``, each vehicle's
     studies' metrics (``vehicles``, by SUMO id), the metrics' settings, the AVs' ``solver``
     figures, and its wall time split into libsumo's and the controllers' share [s]."""
 
     run_id: str
     scenario: str
     network: str
-    ring_length_m: float
-    nominal_ring_length_m: float
+    ring_length_m: float | None
+    nominal_ring_length_m: float | None
+    network_info: dict[str, Any]
     av_share: float
     av_ids: tuple[str, ...]
     av_controller: str
@@ -71,6 +74,7 @@ class SumoRunResult:
         """The ``runs.config`` JSON: what the run was and its per-run metrics."""
         return {"network": self.network, "ring_length_m": self.ring_length_m,
                 "nominal_ring_length_m": self.nominal_ring_length_m,
+                "network_info": self.network_info,
                 "av_share": self.av_share, "av_ids": list(self.av_ids), "seed": self.seed,
                 "human": self.human, "n_vehicles": self.n_vehicles, "steps": self.steps,
                 "warmup_s": self.warmup_s, "command_speed_mps": self.command_speed_mps,

@@ -59,11 +59,14 @@ from ..store import Store, SweepRow
 from ..store.sumo_runs import insert_sumo_runs
 from .control import DT_S, PREVIEWS, STACKELBERG, SumoJob, simulate
 from .humans import VEHICLE_LENGTH_M, HumanDriver, parse_human, uniform_equilibrium_speed
+from .merge_control import MergeJob
+from .merge_network import MergeSettings, build_merge
+from .merge_runs import merge_jobs, merge_warmup_s, run_merge_job
 from .metrics import run_figures, vehicle_metrics, warmup_index
 from .network import RingNetwork, build_ring, require_sumo
 from .records import SumoRunResult, SumoSweepResult, solver_stats
 
-NETWORKS = ("ring",)
+NETWORKS = ("ring", "merge")
 RING_SPEED_LIMIT_MPS = 30.0
 DEFAULT_WARMUP_S = 300.0
 DEFAULT_JITTER_M = 1.0
@@ -112,15 +115,20 @@ def default_warmup_s(steps: int) -> float:
     return min(DEFAULT_WARMUP_S, 0.5 * steps * DT_S)
 
 
-def run_job(job_and_warmup: tuple[SumoJob, float, float]) -> SumoRunResult:
+def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunResult:
     """A pool worker's task: simulate one job and reduce it to its figures."""
     job, warmup_s, share = job_and_warmup
+    if isinstance(job, MergeJob):
+        return run_merge_job(job, warmup_s, share)
     trace = simulate(job)
     k0 = warmup_index(trace.t_s, warmup_s)
     vehicles = vehicle_metrics(trace, job, k0)
     return SumoRunResult(
         run_id=job.run_id, scenario="sumo:ring", network="ring",
         ring_length_m=job.network.length_m, nominal_ring_length_m=job.network.nominal_length_m,
+        network_info={"ring_length_built_m": job.network.length_m,
+                      "nominal_ring_length_m": job.network.nominal_length_m,
+                      "speed_limit_mps": job.network.speed_limit_mps},
         av_share=share, av_ids=job.av_ids,
         av_controller=job.av_controller, svo=job.svo,
         seed=job.seed, human=job.human.as_dict(), n_vehicles=job.n_vehicles, steps=job.steps,
@@ -184,12 +192,10 @@ def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *
         if not Path(network).is_file():
             raise InputError("--network: no such .sumocfg file", network)
         raise NotYetError("--network FILE.sumocfg: a user's own network is not built yet "
-                          "(use --network ring)")
-    if network == "merge":
-        raise NotYetError("--network merge is not built yet (use --network ring)")
+                          "(use --network ring or merge)")
     if network not in NETWORKS:
-        raise InputError(f"--network: unknown network {network!r}: use ring (merge and "
-                         "FILE.sumocfg are planned)")
+        raise InputError(f"--network: unknown network {network!r}: use ring or merge "
+                         "(FILE.sumocfg is planned)")
     if adapt:
         raise NotYetError("--adapt is not built yet for SUMO runs")
     if engine == "ray":
@@ -217,7 +223,8 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                    solver: str = "daqp", ssm: bool = True, store: bool = True,
                    adapt: bool = False, engine: str = "local", record_dir: Path | None = None,
                    preview: str = "speed", engage_s: float = 0.0,
-                   jitter_m: float = DEFAULT_JITTER_M, progress: Progress = no_progress
+                   jitter_m: float = DEFAULT_JITTER_M, highway_veh_h: float | None = None,
+                   ramp_veh_h: float | None = None, progress: Progress = no_progress
                    ) -> SumoSweepResult:
     """Run the SUMO sweep (module docstring) and store it in ``db`` (``store``).
 
@@ -227,8 +234,9 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     3x libsumo's time); ``preview``: the AVs' leader preview, ``speed`` (constant speed) or
     ``accel`` (constant acceleration; ``control``); ``engage_s``: when the controllers take
     over [s] (the AVs drive as SUMO's humans before); ``jitter_m``: the seeded initial
-    disturbance of the spacing [m] (``control``). ``adapt``, ``engine="ray"``,
-    ``record_dir`` and the networks other than the ring are not built yet (NotYetError).
+    disturbance of the spacing [m] (``control``); ``highway_veh_h`` and ``ramp_veh_h``: the
+    merge's demand (``merge_network``; its defaults when None). ``adapt``, ``engine="ray"``,
+    ``record_dir`` and a user's ``.sumocfg`` are not built yet (NotYetError).
     InputError for bad options; nothing is stored then."""
     db = Path(db)
     _check(network, vehicles, steps, workers, solver, adapt=adapt, engine=engine,
@@ -237,17 +245,23 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     if preview not in PREVIEWS:
         raise InputError(f"--preview must be one of {', '.join(PREVIEWS)}, got {preview!r}")
     spacing = ring_length_m / max(vehicles, 1) - VEHICLE_LENGTH_M
-    if not (math.isfinite(jitter_m) and 0.0 <= jitter_m <= 0.25 * spacing):
+    if network == "ring" and not (math.isfinite(jitter_m) and 0.0 <= jitter_m <= 0.25 * spacing):
         raise InputError(f"--jitter-m must be in [0, a quarter of the nominal bumper spacing, "
                          f"{0.25 * spacing:.2f} m], got {jitter_m!r}")
     if not (math.isfinite(engage_s) and 0.0 <= engage_s < steps * DT_S):
         raise InputError(f"--engage-s must be in [0, the run's {steps * DT_S:g} s), got "
                          f"{engage_s!r}")
+    merge = MergeSettings(**{k: float(v) for k, v in (("highway_veh_h", highway_veh_h),
+                                                      ("ramp_veh_h", ramp_veh_h))
+                             if v is not None})
+    if network == "merge":
+        merge.check()
     shares = parse_share_list(av_share)
     angles = parse_svo_list(svo) if isinstance(svo, str) else [float(a) for a in svo]
     controllers = parse_av_controllers(av_controller)
     driver = parse_human(human)
-    warm = default_warmup_s(steps) if warmup_s is None else float(warmup_s)
+    auto_warm = default_warmup_s(steps) if network == "ring" else merge_warmup_s(steps)
+    warm = auto_warm if warmup_s is None else float(warmup_s)
     if not (math.isfinite(warm) and 0.0 <= warm < steps * DT_S - 1.0):
         raise InputError(f"--warmup-s must be in [0, the run's {steps * DT_S:g} s - 1 s), "
                          f"got {warmup_s!r}")
@@ -256,22 +270,33 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     require_sumo()
     n_workers = workers if workers > 0 else (os.cpu_count() or 1)
     sweep_id = f"sweep-{datetime.now(UTC):%Y%m%dT%H%M%S}-{uuid.uuid4().hex[:8]}"
-    with tempfile.TemporaryDirectory(prefix="socialav-ring-") as tmp:
-        ring = build_ring(Path(tmp), ring_length_m, RING_SPEED_LIMIT_MPS)
-        jobs = sumo_jobs(ring, driver, vehicles=vehicles, shares=shares,
-                         controllers=controllers, angles=angles, seeds=seed_list, steps=steps,
-                         belief=belief, solver=solver, ssm=ssm, preview=preview,
-                         engage_s=engage_s, jitter_m=jitter_m)
-        options: dict[str, Any] = {
-            "network": network, "vehicles": vehicles, "ring_length_m": ring_length_m,
-            "ring_length_built_m": ring.length_m, "av_share": shares,
-            "av_controllers": controllers, "svo": angles, "human": driver.as_dict(),
-            "av_model": _model_label(belief), "seeds": seed_list, "steps": steps,
-            "warmup_s": warm, "ssm": ssm, "preview": preview, "engage_s": engage_s,
-            "jitter_m": jitter_m, "solver": solver, "workers": n_workers,
-            "scenarios": ["sumo:ring"], "engine": "local"}
-        progress(f"ring {ring.length_m:.2f} m, {vehicles} vehicles, {len(jobs)} run(s), "
-                 f"{min(n_workers, len(jobs))} worker(s), humans {driver.spec}", 0.0)
+    options: dict[str, Any] = {
+        "network": network, "av_share": shares, "av_controllers": controllers, "svo": angles,
+        "human": driver.as_dict(), "av_model": _model_label(belief), "seeds": seed_list,
+        "steps": steps, "warmup_s": warm, "ssm": ssm, "preview": preview,
+        "engage_s": engage_s, "solver": solver, "workers": n_workers,
+        "scenarios": [f"sumo:{network}"], "engine": "local"}
+    with tempfile.TemporaryDirectory(prefix=f"socialav-{network}-") as tmp:
+        jobs: list[tuple[SumoJob | MergeJob, float]]
+        if network == "ring":
+            ring = build_ring(Path(tmp), ring_length_m, RING_SPEED_LIMIT_MPS)
+            jobs = list(sumo_jobs(ring, driver, vehicles=vehicles, shares=shares,
+                                  controllers=controllers, angles=angles, seeds=seed_list,
+                                  steps=steps, belief=belief, solver=solver, ssm=ssm,
+                                  preview=preview, engage_s=engage_s, jitter_m=jitter_m))
+            options.update(vehicles=vehicles, ring_length_m=ring_length_m,
+                           ring_length_built_m=ring.length_m, jitter_m=jitter_m)
+            what = f"ring {ring.length_m:.2f} m, {vehicles} vehicles"
+        else:
+            net = build_merge(Path(tmp), merge)
+            jobs = list(merge_jobs(net, driver, shares=shares, controllers=controllers,
+                                   angles=angles, seeds=seed_list, steps=steps, belief=belief,
+                                   solver=solver, ssm=ssm, preview=preview, engage_s=engage_s))
+            options.update(merge=net.info())
+            what = (f"merge {net.length_m:.0f} m, highway {merge.highway_veh_h:g} veh/h, ramp "
+                    f"{merge.ramp_veh_h:g} veh/h")
+        progress(f"{what}, {len(jobs)} run(s), {min(n_workers, len(jobs))} worker(s), humans "
+                 f"{driver.spec}", 0.0)
         results = _run_all(jobs, warm, n_workers, progress)
     results = [replace(r, sweep_id=sweep_id) for r in results]
     if store:
@@ -285,7 +310,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                            stored=store, options=options)
 
 
-def _run_all(jobs: list[tuple[SumoJob, float]], warmup_s: float, workers: int,
+def _run_all(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, workers: int,
              progress: Progress) -> list[SumoRunResult]:
     """Every job in a pool of worker processes (even with one worker: libsumo stays out of
     the caller), in the jobs' order."""

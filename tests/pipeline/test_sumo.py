@@ -13,7 +13,7 @@ import pytest
 from socialav.pipeline.cli import app
 from socialav.pipeline.errors import InputError
 from socialav.pipeline.store import Store
-from socialav.pipeline.sumo.control import _Preview
+from socialav.pipeline.sumo.control import LeaderPreview
 from socialav.pipeline.sumo.humans import parse_human, uniform_equilibrium_speed
 from socialav.pipeline.sumo.sweep import av_slots, n_avs, parse_share_list, run_sumo_sweep
 from typer.testing import CliRunner
@@ -43,9 +43,9 @@ def test_av_placement_and_shares() -> None:
 
 
 def test_leader_preview_by_hand() -> None:
-    held = _Preview(horizon=30, kind="speed", speed_limit_mps=30.0)
+    held = LeaderPreview(horizon=30, kind="speed", speed_limit_mps=30.0)
     assert held(5.0, 1.0) == pytest.approx(np.full(31, 5.0))
-    ramp = _Preview(horizon=30, kind="accel", speed_limit_mps=6.0)
+    ramp = LeaderPreview(horizon=30, kind="accel", speed_limit_mps=6.0)
     v = ramp(5.0, 1.0)                                    # 5 + 1 m/s^2 x 0.1 s j, capped at 6
     assert v[:3] == pytest.approx([5.0, 5.1, 5.2]) and v[10] == pytest.approx(6.0)
     assert v.max() == 6.0 and ramp(1.0, -2.0)[-1] == 0.0  # never below standstill
