@@ -23,6 +23,10 @@
 - ``belief.csv`` and ``fig_belief.png``, of an adaptive sweep (``evaluate --adapt``) only: the
   AV's belief about HV0 over each run, from the prior through every update of the online IRL
   (``report.beliefs``, ``report.belief_figure``).
+- ``sumo.csv`` and ``fig_sumo_time_space.png``, of a sweep of ``socialav sumo`` only: per
+  (network, AV share, controller, phi) the mean over the seeds of throughput, speed, TTC and
+  fuel with 95% intervals, and the time-space diagram (``report.sumo``,
+  ``report.time_space``).
 - ``report.md``: all tables in Markdown, with a line for each table that has no data, and a
   warning line under the opening when more than 1% of the sweep's steps, or of any run's,
   were fallbacks.
@@ -78,6 +82,7 @@ from .pulse_figure import pulse_speeds_figure
 from .reads import ReportStore
 from .section import ReportSection, image, no_data, section
 from .statistics import DEFAULT_N_BOOT, fig5_bands, table3
+from .sumo import SUMO_CSV, TIME_SPACE_FIGURE, is_sumo, sumo_section
 from .tables import choose_sweep, fig5_table, sweep_runs, table2, table3_events
 
 DEFAULT_SEED = 20240413
@@ -89,6 +94,8 @@ REPORT_FILES = ("report.md", "table2.csv", "fig3_speed.png", "fig4_gap.png", "fi
 BELIEF_FILES = (BELIEF_CSV, BELIEF_FIGURE)
 # The human model section's table, when the sweep's fit stored a validation.
 HUMAN_MODEL_FILES = (HUMAN_MODEL_CSV,)
+# A SUMO sweep's table and time-space diagram.
+SUMO_FILES = (SUMO_CSV, TIME_SPACE_FIGURE)
 # The sections' titles, in report.md's order (Table III's is ``table3_heading``'s).
 TABLE2 = "Table II: commute, egoistic (phi = 0) vs prosocial (phi = pi/4)"
 FIG34 = "Fig. 3-4: commute speed and gap profiles"
@@ -161,7 +168,10 @@ def write_report(db: Path | str, out_dir: Path | str, *, sweep_id: str | None = 
             md += ["No sweep in the database (run `socialav evaluate`): nothing to report.", ""]
         else:
             runs = sweep_runs(store, sweep.sweep_id)
-            md += sweep_lines(store, sweep, runs)
+            sumo = store.sumo_runs(sweep.sweep_id)
+            runs = runs[~is_sumo(runs)]           # SUMO's runs: their own section, all seeds
+            md += sweep_lines(store, sweep, pd.concat([runs, sumo[["run_id", "scenario"]]])
+                              if len(sumo) else runs)
             own_data = training_data(store, sweep)[1]
         own_note = [OWN_DATA_NOTE, ""] if own_data else []
         fallbacks = fallback_table(store, runs)
@@ -174,7 +184,7 @@ def write_report(db: Path | str, out_dir: Path | str, *, sweep_id: str | None = 
             raise InputError(f"--out: cannot create the folder: {exc.strerror or exc}",
                              out) from exc
         removed = tuple(out / name for name in (*REPORT_FILES, *BELIEF_FILES,
-                                                *HUMAN_MODEL_FILES)
+                                                *HUMAN_MODEL_FILES, *SUMO_FILES)
                         if (out / name).exists())
         for path in removed:
             path.unlink()
@@ -199,6 +209,8 @@ def write_report(db: Path | str, out_dir: Path | str, *, sweep_id: str | None = 
         truth = true_model(store, sweep) if sweep is not None and beliefs is not None else None
         synthetic, known = synthetic_leaders(store, runs["scenario"])
         human = human_model_section(store, sweep, out)
+        progress("SUMO", 0.6)
+        sumo_part = sumo_section(store, None if sweep is None else sweep.sweep_id, out)
 
     ev = table3_events(runs)
     t3 = table3(ev, rng, n_boot)      # before Fig. 5's bands: Table III's draws come first
@@ -233,6 +245,8 @@ def write_report(db: Path | str, out_dir: Path | str, *, sweep_id: str | None = 
         sections.append(belief_section(out, beliefs, runs, truth, note))
     if human is not None:
         sections.append(human)
+    if sumo_part is not None:
+        sections.append(sumo_part)
 
     sections.append(
         section(FALLBACKS, out, lines=["No runs, so no fallbacks to count.", ""])

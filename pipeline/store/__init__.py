@@ -33,10 +33,12 @@ from .migrations import CURRENT_SCHEMA, MIGRATIONS, Migration, Schema
 from .runs import RunQueries, StoredRun, steps_frame, store_runs
 from .schema import DEFAULT_DB, SCHEMA_VERSION, TABLES
 from .sources import SourceQueries, SourceRow
+from .sumo_runs import SumoRunQueries
 from .sweeps import SweepQueries, SweepRow
 
 
-class Store(SourceQueries, EventQueries, FitQueries, SweepQueries, RunQueries, ListingQueries):
+class Store(SourceQueries, EventQueries, FitQueries, SweepQueries, RunQueries, ListingQueries,
+            SumoRunQueries):
     """A socialav database: :class:`Database` (opening, transactions) with the reads and
     writes of each group of tables.
 

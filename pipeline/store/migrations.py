@@ -85,9 +85,16 @@ TO_V3 = Migration(
             "rms_jerk_mps3", "fuel_ml", "fuel_l_per_100km")),
     ))
 
+# Version 4: a position along the road in run_steps, for the trajectories of SUMO runs (a
+# time-space diagram); evaluate's runs leave it null (their positions follow from the gaps).
+TO_V4 = Migration(
+    from_version=3,
+    description="run_steps: position_m (SUMO runs' trajectories)",
+    statements=("ALTER TABLE run_steps ADD COLUMN position_m DOUBLE",))
+
 # Every migration of the library, oldest first (version 2 is the first schema that databases
 # are migrated from).
-MIGRATIONS: tuple[Migration, ...] = (TO_V3,)
+MIGRATIONS: tuple[Migration, ...] = (TO_V3, TO_V4)
 
 
 @dataclass(frozen=True)

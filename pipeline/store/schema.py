@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 DEFAULT_DB = Path("socialav.duckdb")
 
 # Table name -> column definitions. The pinned columns of DESIGN.md come first in each table.
@@ -171,6 +171,7 @@ TABLES: dict[str, str] = {
         iterations INTEGER,
         fallback VARCHAR,
         br_error DOUBLE,
-        prediction_error DOUBLE
+        prediction_error DOUBLE,
+        position_m DOUBLE
     """,
 }

@@ -1,7 +1,8 @@
 """SUMO runs (``socialav sumo``) in the tables of ``evaluate``'s runs: one ``runs`` row per run
 (scenario ``sumo:ring``, its network, share, AV ids, seed, humans and per-run metrics in the
-``config`` JSON) and one ``run_metrics`` row per vehicle (by SUMO id). SUMO runs keep no
-``run_steps``.
+``config`` JSON), one ``run_metrics`` row per vehicle (by SUMO id), and each vehicle's
+trajectory once a second in ``run_steps`` (``k``, ``t_s``, ``position_m``, ``speed_mps``,
+``gap_m``, ``accel_mps2``; ``pipeline.sumo.trajectory``).
 
 The runs are read through the ``StoredSumoRun`` protocol (``pipeline.sumo.records
 .SumoRunResult``), so the store does not import the SUMO package.
@@ -44,6 +45,8 @@ class StoredSumoRun(Protocol):
     def vehicles(self) -> dict[str, Any]: ...
     @property
     def metric_settings(self) -> dict[str, Any]: ...
+    @property
+    def trajectory(self) -> dict[str, Any]: ...
 
     def config(self) -> dict[str, Any]: ...
 
@@ -68,6 +71,13 @@ def insert_sumo_runs(db: Database, runs: Sequence[StoredSumoRun]) -> None:
                              "n_headway_excluded": d["n_headway_excluded"],
                              **{k: d[k] for k in STUDY_METRICS}})
             db.insert_frame("run_metrics", pd.DataFrame(rows))
+            if len(r.trajectory.get("k", ())):
+                steps = pd.DataFrame({name: r.trajectory[name] for name in (
+                    "vehicle", "k", "position_m", "speed_mps", "gap_m", "accel_mps2")})
+                db.insert_frame("run_steps", steps.assign(
+                    run_id=r.run_id, k=steps["k"].astype("int64"),
+                    t_s=steps["k"].astype(float) * 0.1,
+                    vehicle=steps["vehicle"].astype(str)))
 
 
 class SumoRunQueries(Database):
@@ -80,7 +90,8 @@ class SumoRunQueries(Database):
     def sumo_runs(self, sweep_id: str) -> pd.DataFrame:
         """The SUMO runs of one sweep with their per-run figures: ``run_id``, ``scenario``,
         ``av_controller``, ``svo``, ``av_share``, ``seed``, ``speed_std_mps``,
-        ``mean_speed_mps``, ``throughput_veh_h``, ``collisions``, ``teleports``."""
+        ``mean_speed_mps``, ``throughput_veh_h``, ``collisions``, ``teleports``, and the whole
+        ``config`` JSON (text)."""
         return self.query("""
             SELECT run_id, scenario, av_controller, svo,
                    CAST(json_extract(config, '$.av_share') AS DOUBLE) AS av_share,
@@ -92,6 +103,14 @@ class SumoRunQueries(Database):
                    CAST(json_extract(config, '$.metrics.throughput_veh_h') AS DOUBLE)
                        AS throughput_veh_h,
                    CAST(json_extract(config, '$.metrics.collisions') AS BIGINT) AS collisions,
-                   CAST(json_extract(config, '$.metrics.teleports') AS BIGINT) AS teleports
+                   CAST(json_extract(config, '$.metrics.teleports') AS BIGINT) AS teleports,
+                   CAST(config AS VARCHAR) AS config
             FROM runs WHERE sweep_id = ? AND scenario LIKE 'sumo:%'
             ORDER BY av_share, av_controller, svo, seed""", [sweep_id])
+
+    def sumo_trajectory(self, run_id: str) -> pd.DataFrame:
+        """One SUMO run's stored trajectory (module docstring): ``t_s``, ``vehicle``,
+        ``position_m``, ``speed_mps``, by vehicle and step."""
+        return self.query("SELECT t_s, vehicle, position_m, speed_mps FROM run_steps "
+                          "WHERE run_id = ? AND position_m IS NOT NULL ORDER BY vehicle, k",
+                          [run_id])

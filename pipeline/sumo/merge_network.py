@@ -5,17 +5,19 @@ Geometry (``MergeSettings``, the defaults after flow's merge benchmark, flow-pro
 ``examples/exp_configs/non_rl/merge.py``: one lane, 30 m/s, highway inflow 2000 veh/h):
 
 - ``highway``: 600 m from ``main_in`` to the merge node, speed limit 30 m/s, priority 2;
-- ``ramp``: 200 m, joining at 20 degrees, speed limit 20 m/s, priority 1 (it yields: a
-  ``priority`` junction, so a ramp vehicle waits at the merge for a gap in the highway's
-  traffic);
+- ``ramp``: 200 m, joining at 20 degrees, speed limit 20 m/s, meeting the highway at a
+  ``zipper`` junction: SUMO merges the two streams in turn, the highway's vehicles opening
+  gaps for the ramp's (measured, humans only, seed 0, 5 minutes: 22 of the 25 ramp vehicles
+  reach the detector). A ``priority`` junction, where the ramp waits for a gap, starves it
+  at this demand: none of the 25 merged;
 - ``downstream``: 400 m from the merge node to ``main_out``, 30 m/s, where every vehicle
   leaves the network;
 - an induction loop (SUMO's E1 detector) ``det`` on ``downstream_0`` 300 m past the merge.
 
 Demand: 2000 veh/h on the highway and 300 veh/h on the ramp, 2300 veh/h in all, above the
 merge's capacity with the default IDM humans (measured with humans only, seed 0, 5 minutes,
-after a 60 s warm-up: 1920 veh/h pass the detector, and the ramp's queue grows), so the
-throughput depends on how the traffic merges. Departures are drawn per stream with headways
+after a 60 s warm-up: 2040 veh/h pass the detector), so the throughput depends on how the
+traffic merges. Departures are drawn per stream with headways
 3600 / q times a seeded uniform factor in [0.5, 1.5] (``departures``); a vehicle that cannot
 be inserted waits (SUMO's insertion queue) and is counted as backlog.
 
@@ -40,6 +42,7 @@ from .network import NETCONVERT_TIMEOUT_S, lane_lengths, netconvert_path
 HIGHWAY, RAMP, DOWNSTREAM = "highway", "ramp", "downstream"
 DETECTOR_ID = "det"
 RAMP_ANGLE_DEG = 20.0
+MERGE_NODE_TYPE = "zipper"
 
 
 @dataclass(frozen=True)
@@ -133,7 +136,7 @@ def _merge_xml(s: MergeSettings) -> tuple[str, str]:
     rx, ry = s.highway_m - s.ramp_m * math.cos(angle), -s.ramp_m * math.sin(angle)
     nodes = ('<nodes>\n'
              '  <node id="main_in" x="0" y="0"/>\n'
-             f'  <node id="merge" x="{s.highway_m:.3f}" y="0" type="priority"/>\n'
+             f'  <node id="merge" x="{s.highway_m:.3f}" y="0" type="{MERGE_NODE_TYPE}"/>\n'
              f'  <node id="main_out" x="{s.highway_m + s.downstream_m:.3f}" y="0"/>\n'
              f'  <node id="ramp_in" x="{rx:.3f}" y="{ry:.3f}"/>\n'
              '</nodes>\n')

@@ -39,6 +39,7 @@ from .merge_control import MergeJob, MergeTrace, simulate_merge
 from .merge_network import MergeNetwork
 from .metrics import GASOLINE_DENSITY_G_PER_L, series_metrics, ssm_figures
 from .records import SumoRunResult, solver_stats
+from .trajectory import merge_trajectory
 
 MERGE_WARMUP_S = 60.0
 MIN_SAMPLES = 10
@@ -140,4 +141,5 @@ def run_merge_job(job: MergeJob, warmup_s: float, share: float) -> SumoRunResult
         vehicles=vehicles,
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(np.asarray(trace.decision_s), trace.fallbacks, job.solver),
-        wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s)
+        wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
+        trajectory=merge_trajectory(trace))

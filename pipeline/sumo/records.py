@@ -15,14 +15,15 @@ from ...controllers.metrics import VehicleMetrics
 def solver_stats(decision_s: np.ndarray, fallbacks: dict[str, int], backend: str
                  ) -> dict[str, Any]:
     """The AVs' decision times (ms: median, p99, max over every AV and step; None without
-    AVs), fallbacks (total and by kind) and the QP backend, as ``evaluate``'s ``solver``."""
+    AVs), how many decisions there were, fallbacks (total and by kind) and the QP backend,
+    as ``evaluate``'s ``solver``."""
     ms = np.asarray(decision_s, dtype=float).ravel() * 1e3
     ms = ms[np.isfinite(ms)]                 # NaN: a step before the controllers took over
     has = ms.size > 0
     return {"median_step_ms": float(np.median(ms)) if has else None,
             "p99_step_ms": float(np.percentile(ms, 99)) if has else None,
             "max_step_ms": float(ms.max()) if has else None,
-            "fallbacks": int(sum(fallbacks.values())),
+            "decisions": int(ms.size), "fallbacks": int(sum(fallbacks.values())),
             "fallbacks_by_kind": dict(sorted(fallbacks.items())), "backend": backend}
 
 
@@ -36,7 +37,7 @@ def _finite(value: Any) -> Any:
 class SumoRunResult:
     """One SUMO run: what it ran (the JSON's names; ``ring_length_m`` None off the ring, where
     ``network_info`` gives the network's settings and lengths as built), its per-run
-    ``metrics``, each vehicle's
+    ``metrics``, its stored ``trajectory`` (``sumo.trajectory``), each vehicle's
     studies' metrics (``vehicles``, by SUMO id), the metrics' settings, the AVs' ``solver``
     figures, and its wall time split into libsumo's and the controllers' share [s]."""
 
@@ -69,6 +70,7 @@ class SumoRunResult:
     sumo_s: float
     controller_s: float
     sweep_id: str | None = None
+    trajectory: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def config(self) -> dict[str, Any]:
         """The ``runs.config`` JSON: what the run was and its per-run metrics."""

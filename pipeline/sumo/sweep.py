@@ -65,6 +65,7 @@ from .merge_runs import merge_jobs, merge_warmup_s, run_merge_job
 from .metrics import run_figures, vehicle_metrics, warmup_index
 from .network import RingNetwork, build_ring, require_sumo
 from .records import SumoRunResult, SumoSweepResult, solver_stats
+from .trajectory import ring_trajectory
 
 NETWORKS = ("ring", "merge")
 RING_SPEED_LIMIT_MPS = 30.0
@@ -138,7 +139,8 @@ def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunR
         metrics=run_figures(trace, job, k0, vehicles), vehicles=vehicles,
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(trace.decision_s, trace.fallbacks, job.solver),
-        wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s)
+        wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
+        trajectory=ring_trajectory(trace, job))
 
 
 def _model_label(model: HumanModel) -> str:

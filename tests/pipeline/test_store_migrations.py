@@ -195,7 +195,7 @@ def test_a_writing_open_migrates_an_older_database_to_what_a_new_one_gets(
         assert store.table_counts()["run_notes"] == 0
         now = store.fingerprint()
     assert _version(v2) == str(NEXT)
-    changed = ("runs", "run_metrics", "schema_meta")       # the tables the chain alters
+    changed = ("runs", "run_metrics", "run_steps", "schema_meta")  # the tables it alters
     assert {t: now[t] for t in old if t not in changed} == {
         t: old[t] for t in old if t not in changed}
     fresh = tmp_path / "fresh.duckdb"
@@ -289,6 +289,28 @@ def test_a_schema_rejects_a_broken_chain() -> None:
         Schema(version=NEXT, tables=TABLES, migrations=MIGRATIONS)
     with pytest.raises(ValueError, match="does nothing"):
         Migration(2, "nothing")
+
+
+def test_the_version_3_fixture_gets_run_steps_positions(tmp_path: Path) -> None:
+    """TO_V4 on the committed version-3 fixture: run_steps gains position_m (null for the
+    old rows), every row kept, and the columns are a new database's."""
+    v3 = tmp_path / "store_v3.duckdb"
+    with gzip.open(FIXTURE.with_name("store_v3.duckdb.gz"), "rb") as src, v3.open("wb") as dst:
+        shutil.copyfileobj(src, dst)
+    assert _version(v3) == "3"
+    before = duckdb.connect(str(v3), read_only=True)
+    try:
+        n_steps = before.execute("SELECT count(*) FROM run_steps").fetchall()[0][0]
+    finally:
+        before.close()
+    with Store(v3) as store:
+        assert [m.to_version for m in store.migrated] == list(range(4, SCHEMA_VERSION + 1))
+        steps = store.query("SELECT position_m FROM run_steps")
+        assert len(steps) == n_steps > 0 and steps["position_m"].isna().all()
+        migrated = store.columns("run_steps")
+    with Store(tmp_path / "new.duckdb") as fresh:
+        assert migrated == fresh.columns("run_steps")
+    assert _version(v3) == str(SCHEMA_VERSION)
 
 
 if __name__ == "__main__":

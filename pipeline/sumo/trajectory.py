@@ -1,0 +1,47 @@
+"""The trajectories a SUMO run stores (``run_steps``, one row per vehicle and second): each
+vehicle's position along the road, speed, bumper gap and SUMO's acceleration every
+``TRAJECTORY_EVERY`` steps, for the report's time-space diagram and ``export``.
+
+Positions: on the ring, metres from the start of ``ring_a`` in [0, L) (where SUMO inserted
+the vehicle plus its odometer, modulo the built length); on the merge, metres along the main
+line from its entrance (``MergeNetwork.position_m``: ramp vehicles negative until they merge).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .control import SimTrace, SumoJob
+
+if TYPE_CHECKING:
+    from .merge_control import MergeTrace
+
+TRAJECTORY_EVERY = 10   # steps of 0.1 s: one sample a second
+COLUMNS = ("k", "position_m", "speed_mps", "gap_m", "accel_mps2")
+
+
+def ring_trajectory(trace: SimTrace, job: SumoJob) -> dict[str, np.ndarray]:
+    """Every ring vehicle's samples every ``TRAJECTORY_EVERY`` steps (module docstring)."""
+    ks = np.arange(0, trace.t_s.size, TRAJECTORY_EVERY)
+    n = len(job.vehicle_ids)
+    position = (trace.start_m[None, :] + trace.odometer_m[ks]) % job.network.length_m
+    return {"vehicle": np.repeat(np.asarray(job.vehicle_ids, dtype=object)[None, :],
+                                 ks.size, axis=0).ravel(),
+            "k": np.repeat(ks, n), "position_m": position.ravel(),
+            "speed_mps": trace.speed_mps[ks].ravel(), "gap_m": trace.gap_m[ks].ravel(),
+            "accel_mps2": trace.accel_mps2[ks].ravel()}
+
+
+def merge_trajectory(trace: MergeTrace) -> dict[str, np.ndarray]:
+    """Every merge vehicle's samples at the steps that are multiples of
+    ``TRAJECTORY_EVERY`` (module docstring)."""
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in ("vehicle", *COLUMNS)}
+    for vid, series in trace.series.items():
+        s = series.arrays()
+        keep = s["k"].astype(int) % TRAJECTORY_EVERY == 0
+        parts["vehicle"].append(np.full(int(keep.sum()), vid, dtype=object))
+        for name in COLUMNS:
+            parts[name].append(s[name][keep])
+    return {name: (np.concatenate(v) if v else np.zeros(0)) for name, v in parts.items()}
