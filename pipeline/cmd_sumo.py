@@ -88,7 +88,11 @@ def register(app: typer.Typer) -> None:
         warmup_s: Annotated[float | None, typer.Option(
             "--warmup-s", help="Warm-up left out of the figures [s] (default 300, or half a "
             "shorter run).")] = None,
-        engine: Annotated[str, typer.Option(help="local (ray is planned).")] = "local",
+        engine: Annotated[str, typer.Option(
+            help="local (a process pool) or ray (Ray tasks; socialav[ray]).")] = "local",
+        ray_address: Annotated[str | None, typer.Option(
+            "--ray-address", help="An existing Ray cluster (auto, HOST:6379, "
+            "ray://HOST:10001); default: a local Ray of --workers CPUs.")] = None,
         workers: WorkersOption = 0,
         record: Annotated[Path | None, typer.Option(
             help="Folder for recordings (not built yet for SUMO runs).")] = None,
@@ -127,7 +131,7 @@ def register(app: typer.Typer) -> None:
                 workers=workers, solver=solver, ssm=ssm, store=store, adapt=adapt,
                 engine=engine, record_dir=None if no_record else record, preview=preview,
                 engage_s=engage_s, jitter_m=jitter_m, highway_veh_h=highway_veh_h,
-                ramp_veh_h=ramp_veh_h, progress=progress)
+                ramp_veh_h=ramp_veh_h, ray_address=ray_address, progress=progress)
         doc = result.to_dict()
         if as_json:
             echo_json(doc)

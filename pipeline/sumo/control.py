@@ -171,8 +171,11 @@ def make_av(job: SumoJob | Any, model: LongitudinalModel) -> Follower:
 
 
 def sumo_args(job: SumoJob | Any, routes: Path, ssm_file: Path) -> list[str]:
-    """SUMO's command line of a run (module docstring): collisions warned, no teleports."""
-    args = ["sumo", "-n", str(job.network.net_file), "-r", str(routes),
+    """SUMO's command line of a run (module docstring): collisions warned, no teleports; the
+    network is the job's ``net_xml``, written beside ``routes``."""
+    net = routes.with_name("network.net.xml")
+    net.write_text(job.network.net_xml)
+    args = ["sumo", "-n", str(net), "-r", str(routes),
             "--step-length", str(DT_S), "--seed", str(job.seed), "--no-step-log", "true",
             "--no-warnings", "true", "--collision.action", "warn",
             "--collision.mingap-factor", "0", "--time-to-teleport", "-1",

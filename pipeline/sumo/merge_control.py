@@ -206,8 +206,9 @@ def simulate_merge(job: MergeJob) -> MergeTrace:
     with tempfile.TemporaryDirectory(prefix="socialav-merge-") as tmp:
         routes, ssm_file = Path(tmp) / "merge.rou.xml", Path(tmp) / "ssm.xml"
         routes.write_text(merge_routes_xml(job))
-        sumo.start([*sumo_args(job, routes, ssm_file), "-a",
-                    str(job.network.additional_file)])
+        additional = Path(tmp) / "merge.add.xml"
+        additional.write_text(job.network.additional_xml)
+        sumo.start([*sumo_args(job, routes, ssm_file), "-a", str(additional)])
         try:
             out.sumo_s, out.controller_s = _steps(sumo, job, out, avs, min_gap, preview,
                                                   engage_k, model)

@@ -80,13 +80,16 @@ class MergeSettings:
 
 @dataclass(frozen=True)
 class MergeNetwork:
-    """A built merge: its ``.net.xml`` and detector file, settings, and each edge's lane
-    length as built [m] (module docstring)."""
+    """A built merge: its ``.net.xml`` and detector file with their texts (a run writes them
+    into its own folder), settings, and each edge's lane length as built [m] (module
+    docstring)."""
 
     net_file: Path
     additional_file: Path
     settings: MergeSettings
     lane_lengths_m: dict[str, float] = field(default_factory=dict)
+    net_xml: str = field(default="", repr=False)
+    additional_xml: str = field(default="", repr=False)
 
     @property
     def speed_limit_mps(self) -> float:
@@ -172,7 +175,8 @@ def build_merge(folder: Path, settings: MergeSettings) -> MergeNetwork:
         f'<additional>\n  <inductionLoop id="{DETECTOR_ID}" lane="{DOWNSTREAM}_0" '
         f'pos="{settings.detector_m}" period="3600" file="NUL"/>\n</additional>\n')
     return MergeNetwork(net_file=net, additional_file=additional, settings=settings,
-                        lane_lengths_m=lane_lengths(net))
+                        lane_lengths_m=lane_lengths(net), net_xml=net.read_text(),
+                        additional_xml=additional.read_text())
 
 
 def departures(rate_veh_h: float, duration_s: float, rng: np.random.Generator) -> np.ndarray:

@@ -16,7 +16,7 @@ import math
 import os
 import subprocess
 import xml.etree.ElementTree as ET
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import InputError
@@ -57,14 +57,17 @@ def netconvert_path() -> Path:
 
 @dataclass(frozen=True)
 class RingNetwork:
-    """A built ring: the ``.net.xml``, the nominal and the built length [m] (module
-    docstring), the speed limit [m/s] and each edge's lane length [m] (``RING_EDGES``)."""
+    """A built ring: the ``.net.xml`` and its text (``net_xml``: a run writes it into its own
+    folder, so a job runs wherever its process is, a Ray node included), the nominal and the
+    built length [m] (module docstring), the speed limit [m/s] and each edge's lane length [m]
+    (``RING_EDGES``)."""
 
     net_file: Path
     nominal_length_m: float
     length_m: float
     speed_limit_mps: float
     edge_lengths_m: tuple[float, float]
+    net_xml: str = field(default="", repr=False)
 
     def edge_position(self, ring_position_m: float) -> tuple[str, float]:
         """(edge, position on it [m]) of a point ``ring_position_m`` along the ring from the
@@ -131,4 +134,5 @@ def build_ring(folder: Path, length_m: float, speed_limit_mps: float) -> RingNet
     edge_lengths = tuple(lanes[f"{e}_0"] for e in RING_EDGES)
     return RingNetwork(net_file=net, nominal_length_m=float(length_m),
                        length_m=float(sum(lanes.values())), speed_limit_mps=speed_limit_mps,
-                       edge_lengths_m=(edge_lengths[0], edge_lengths[1]))
+                       edge_lengths_m=(edge_lengths[0], edge_lengths[1]),
+                       net_xml=net.read_text())

@@ -37,12 +37,14 @@ import tempfile
 import uuid
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import closing
 from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from socialav import __version__
 
@@ -50,6 +52,7 @@ from ...controllers.metrics.settings import DEFAULT_METRIC_SETTINGS
 from ...controllers.params import HumanModel
 from ...controllers.qp import SOLVERS
 from ..engine.local import init_worker
+from ..engine.ray_tasks import ray_batches
 from ..errors import InputError, NotYetError
 from ..evaluate import parse_av_controllers, parse_svo_list
 from ..fits import human_model
@@ -200,9 +203,7 @@ def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *
                          "(FILE.sumocfg is planned)")
     if adapt:
         raise NotYetError("--adapt is not built yet for SUMO runs")
-    if engine == "ray":
-        raise NotYetError("--engine ray is not built yet for SUMO runs (use local)")
-    if engine != "local":
+    if engine not in ("local", "ray"):
         raise InputError(f"--engine must be local or ray, got {engine!r}")
     if record_dir is not None:
         raise NotYetError("--record: recordings of SUMO runs are not built yet (--no-record)")
@@ -226,8 +227,8 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                    adapt: bool = False, engine: str = "local", record_dir: Path | None = None,
                    preview: str = "speed", engage_s: float = 0.0,
                    jitter_m: float = DEFAULT_JITTER_M, highway_veh_h: float | None = None,
-                   ramp_veh_h: float | None = None, progress: Progress = no_progress
-                   ) -> SumoSweepResult:
+                   ramp_veh_h: float | None = None, ray_address: str | None = None,
+                   progress: Progress = no_progress) -> SumoSweepResult:
     """Run the SUMO sweep (module docstring) and store it in ``db`` (``store``).
 
     ``human``: SUMO's humans (``humans.parse_human``); ``av_model``: what the Stackelberg AV
@@ -237,8 +238,11 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     ``accel`` (constant acceleration; ``control``); ``engage_s``: when the controllers take
     over [s] (the AVs drive as SUMO's humans before); ``jitter_m``: the seeded initial
     disturbance of the spacing [m] (``control``); ``highway_veh_h`` and ``ramp_veh_h``: the
-    merge's demand (``merge_network``; its defaults when None). ``adapt``, ``engine="ray"``,
-    ``record_dir`` and a user's ``.sumocfg`` are not built yet (NotYetError).
+    merge's demand (``merge_network``; its defaults when None); ``engine``: ``local`` (a pool
+    of worker processes) or ``ray`` (each run a Ray task, on a local Ray of ``workers`` CPUs
+    or the cluster at ``ray_address``; a job carries its network's XML, so it runs on any
+    node with socialav[sumo]). ``adapt``, ``record_dir`` and a user's ``.sumocfg`` are not
+    built yet (NotYetError).
     InputError for bad options; nothing is stored then."""
     db = Path(db)
     _check(network, vehicles, steps, workers, solver, adapt=adapt, engine=engine,
@@ -277,7 +281,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
         "human": driver.as_dict(), "av_model": _model_label(belief), "seeds": seed_list,
         "steps": steps, "warmup_s": warm, "ssm": ssm, "preview": preview,
         "engage_s": engage_s, "solver": solver, "workers": n_workers,
-        "scenarios": [f"sumo:{network}"], "engine": "local"}
+        "scenarios": [f"sumo:{network}"], "engine": engine}
     with tempfile.TemporaryDirectory(prefix=f"socialav-{network}-") as tmp:
         jobs: list[tuple[SumoJob | MergeJob, float]]
         if network == "ring":
@@ -299,14 +303,15 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                     f"{merge.ramp_veh_h:g} veh/h")
         progress(f"{what}, {len(jobs)} run(s), {min(n_workers, len(jobs))} worker(s), humans "
                  f"{driver.spec}", 0.0)
-        results = _run_all(jobs, warm, n_workers, progress)
+        results = (_run_ray(jobs, warm, n_workers, ray_address, progress) if engine == "ray"
+                   else _run_all(jobs, warm, n_workers, progress))
     results = [replace(r, sweep_id=sweep_id) for r in results]
     if store:
         with Store(db) as writer, writer.transaction():
             writer.insert_sweep(SweepRow(
                 sweep_id=sweep_id, options=options, av_model=_model_label(belief),
                 hv0_model=f"sumo:{driver.spec}", fit_id=belief.fit_id, max_steps=steps,
-                engine="local", n_runs=len(results), code_version=__version__))
+                engine=engine, n_runs=len(results), code_version=__version__))
             insert_sumo_runs(writer, results)
     return SumoSweepResult(sweep_id=sweep_id, runs=tuple(results), workers=n_workers,
                            stored=store, options=options)
@@ -325,4 +330,25 @@ def _run_all(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, work
         for done, future in enumerate(as_completed(futures), start=1):
             out[futures[future]] = future.result()
             progress(f"run {done}/{len(tasks)}", done / len(tasks))
+    return [r for r in out if r is not None]
+
+
+def run_job_ray(task: tuple[SumoJob | MergeJob, float, float]) -> SumoRunResult:
+    """A Ray task: one BLAS thread, as a pool worker keeps, then ``run_job``."""
+    threadpool_limits(1)
+    return run_job(task)
+
+
+def _run_ray(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, workers: int,
+             address: str | None, progress: Progress) -> list[SumoRunResult]:
+    """Every job as a Ray task (``engine.ray_tasks.ray_batches``), in the jobs' order."""
+    tasks = [(job, warmup_s, share) for job, share in jobs]
+    out: list[SumoRunResult | None] = [None] * len(tasks)
+    done = 0
+    with closing(ray_batches(tasks, run_job_ray, workers=workers, address=address)) as batches:
+        for batch in batches:
+            for i, result in batch:
+                out[i] = result
+            done += len(batch)
+            progress(f"run {done}/{len(tasks)} (ray)", done / len(tasks))
     return [r for r in out if r is not None]

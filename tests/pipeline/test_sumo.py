@@ -153,3 +153,21 @@ def test_bad_input_exits_2_and_stores_nothing(tmp_path: Path, args: list[str],
     assert res.exit_code == 2, res.output
     assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not db.exists()
+
+
+@needs_sumo
+@pytest.mark.skipif(importlib.util.find_spec("ray") is None,
+                    reason="Ray is not installed: pip install 'socialav[ray]'")
+def test_ray_engine_runs_what_the_local_pool_runs(tmp_path: Path) -> None:
+    """The same matrix as Ray tasks and in the local pool: the same figures (SUMO, the IDM
+    humans and FollowerStopper are deterministic at a seed), stored under engine ray."""
+    args = dict(av_share="1/8", av_controller="follower-stopper", svo="0", seeds="0,1",
+                workers=2, ssm=False, **SMALL)
+    ray_run = run_sumo_sweep(tmp_path / "ray.duckdb", engine="ray",
+                             **args)  # type: ignore[arg-type]
+    local = run_sumo_sweep(tmp_path / "local.duckdb", **args)  # type: ignore[arg-type]
+    assert [r.seed for r in ray_run.runs] == [0, 1]
+    for a, b in zip(ray_run.runs, local.runs, strict=True):
+        assert a.metrics == b.metrics and a.av_ids == b.av_ids
+    with Store(tmp_path / "ray.duckdb", read_only=True) as store:
+        assert store.query("SELECT engine FROM sweeps")["engine"].tolist() == ["ray"]
