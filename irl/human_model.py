@@ -48,6 +48,7 @@ from .fit import (
     fit_weights,
     mean_log_likelihood,
 )
+from .folds import FoldBy, driver_folds
 from .one_step_fit import OneStepFitOptions, OneStepFitResult, fit_one_step_offline
 from .refine import RefineOptions, RefineResult, refine_human
 from .replay import MapExecutor
@@ -298,12 +299,15 @@ def validate_human(fit: HumanFit, train: Sequence[EventSamples],
 @dataclass(frozen=True)
 class CrossValidation:
     """K-fold figures: per fold the held-out report (human vs the fold's calibrated IDM), and
-    the mean and spread (sample standard deviation) of the spacing-RMSE ratio IRL / IDM."""
+    the mean and spread (sample standard deviation) of the spacing-RMSE ratio IRL / IDM; what
+    the folds keep together (``irl.folds``) and over how many drivers."""
 
     k: int
     folds: tuple[ValidationReport, ...]
     fit_times_s: tuple[float, ...]
     fold_event_ids: tuple[tuple[int, ...], ...]
+    fold_by: FoldBy = "event"
+    n_drivers: int | None = None
 
     @property
     def ratios(self) -> np.ndarray:
@@ -330,7 +334,7 @@ class CrossValidation:
     def as_dict(self) -> dict[str, Any]:
         r = self.ratios
         return {
-            "k": self.k,
+            "k": self.k, "fold_by": self.fold_by, "n_drivers": self.n_drivers,
             "ratio_mean": float(np.mean(r)),
             "ratio_std": float(np.std(r, ddof=1)) if r.size > 1 else 0.0,
             "ratio_min": float(np.min(r)), "ratio_max": float(np.max(r)),
@@ -356,24 +360,29 @@ def fold_of(event_ids: Sequence[int], k: int) -> list[int]:
 
 def cross_validate(events: Sequence[EventSamples], k: int,
                    options: HumanFitOptions | None = None, *,
-                   executor: MapExecutor | None = None) -> CrossValidation:
-    """K-fold CV over events: for each fold, fit the human (and calibrate the IDM) on the other
-    folds and replay both on the fold (the human's replays on ``executor``)."""
+                   executor: MapExecutor | None = None,
+                   drivers: Sequence[str] | None = None) -> CrossValidation:
+    """K-fold CV: for each fold, fit the human (and calibrate the IDM, on the replayed steps
+    where ``options.replay.max_steps`` caps them) on the other folds and replay both on the
+    fold (the human's replays on ``executor``). Folds keep each driver's events together
+    (``drivers``: each event's driver, None: one driver per event; ``irl.folds``)."""
     if not isinstance(k, int) or k < 2:
         raise ValueError(f"K-fold cross-validation needs K >= 2, got {k!r}")
     if len(events) < k:
         raise ValueError(f"{k}-fold cross-validation needs at least {k} events, got "
                          f"{len(events)}")
     options = options if options is not None else HumanFitOptions()
-    fold = fold_of([e.event_id for e in events], k)
+    folds = driver_folds([e.event_id for e in events], drivers, k)
+    fold, cap = folds.fold, options.replay.max_steps
     reports, times, ids = [], [], []
     for i in range(k):
         test = [e for e, f in zip(events, fold, strict=True) if f == i]
         train = [e for e, f in zip(events, fold, strict=True) if f != i]
         fit = fit_human(train, options)
-        idm = calibrate_idm(train)
+        idm = calibrate_idm(train if cap is None else [e.head(cap + 1) for e in train])
         reports.append(validate_human(fit, train, test, idm=idm, executor=executor))
         times.append(fit.fit_time_s)
         ids.append(tuple(e.event_id for e in test))
     return CrossValidation(k=k, folds=tuple(reports), fit_times_s=tuple(times),
-                           fold_event_ids=tuple(ids))
+                           fold_event_ids=tuple(ids), fold_by=folds.fold_by,
+                           n_drivers=folds.n_drivers)

@@ -3,8 +3,10 @@
 ``--method trajectory`` (irl.trajectory_fit) or ``one-step`` (irl.one_step_fit) adds a
 gradient-based second stage from the max-entropy fit, stored as a second fit whose
 ``irl_fits.method`` is the token; ``--refine`` (the older Nelder-Mead stage, irl.refine) is
-superseded by ``--method trajectory`` and kept as it was; ``--cv K`` cross-validates the recipe
-over events instead of storing a fit.
+superseded by ``--method trajectory`` and kept as it was. Instead of storing a fit, ``--cv K``
+cross-validates the recipe with folds by driver, ``--per-driver`` fits each event's driver on
+its first half and scores it on its second, ``--bootstrap B`` gives bootstrap intervals of the
+fitted parameters (pipeline.validation_fits).
 """
 
 from __future__ import annotations
@@ -17,22 +19,30 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from ..irl.bootstrap import BootstrapResult
 from ..irl.human_model import FIT_METHODS, CrossValidation, HumanFitOptions
 from ..irl.one_step_fit import OneStepFitOptions
+from ..irl.per_driver import PerDriverOptions
+from ..irl.per_driver_report import PerDriverReport
 from ..irl.refine import RefineOptions
 from ..irl.replay import I80_SPEED_LIMIT_MPS
 from ..irl.trajectory_fit import TrajectoryFitOptions
 from ..irl.validate import PREVIEWS, ReplayOptions
 from .cmd_common import DbOption, WorkersOption, echo_json, stderr_progress, user_errors
 from .errors import InputError
-from .fits import FitIRLReport, cross_validate_irl, fit_irl
+from .fits import FitIRLReport, fit_irl
 from .options import check_db_path, check_int32, check_workers
 from .store import DEFAULT_DB
+from .validation_fits import bootstrap_irl, cross_validate_irl, per_driver_irl
+
+MODEL_LABELS = {"pooled": "pooled human", "alone": "driver human", "map": "driver MAP",
+                "idm": "driver IDM", "pooled_idm": "pooled IDM"}
 
 
 def _cv_table(cv: CrossValidation) -> Table:
     d = cv.as_dict()
-    table = Table(title=f"{d['k']}-fold cross-validation (spacing RMSE ratio IRL / IDM)")
+    table = Table(title=f"{d['k']}-fold cross-validation by {d['fold_by']} ({d['n_drivers']} "
+                        "drivers; spacing RMSE ratio IRL / IDM)")
     for col in ("fold", "events", "IRL m", "IDM m", "ratio", "IRL better"):
         table.add_column(col, justify="right")
     for f in d["folds"]:
@@ -41,6 +51,41 @@ def _cv_table(cv: CrossValidation) -> Table:
                       f"{f['share_events_irl_better']:.0%}")
     table.add_row("mean +- sd", "", "", "", f"{d['ratio_mean']:.3f} +- {d['ratio_std']:.3f}",
                   f"{d['pooled']['share_events_irl_better']:.0%}")
+    return table
+
+
+def _per_driver_table(report: PerDriverReport) -> Table:
+    d = report.as_dict()
+    table = Table(title=f"Per-driver fits: first half -> second half of {d['n_events']} events "
+                        f"({d['n_drivers']} drivers)",
+                  caption=f"driver: fitted on its first half alone, MAP: with the pooled fit "
+                          f"as prior; ratio: spacing RMSE over its like's (driver IDM; pooled "
+                          f"IDM for the pooled human), median: of the events' ratios, /pIDM: "
+                          f"over the pooled IDM's; sigma_e {d['sigma_e_m']:.3f} m; pooled "
+                          f"fits {d['pooled_fit_time_s']:.1f} s, drivers "
+                          f"{d['drivers_time_s']:.1f} s")
+    for col in ("model", "spc m", "spd m/s", "ratio", "median", "better", "coll", "/pIDM"):
+        table.add_column(col, justify="left" if col == "model" else "right", no_wrap=True)
+    for name, m in d["models"].items():
+        like = "against" in m
+        table.add_row(MODEL_LABELS[name], f"{m['spacing_rmse_m']:.3f}",
+                      f"{m['speed_rmse_mps']:.3f}",
+                      f"{m['ratio_spacing_rmse']:.3f}" if like else "",
+                      f"{m['median_event_ratio']:.3f}" if like else "",
+                      f"{m['share_events_better']:.0%}" if like else "", str(m["n_collisions"]),
+                      f"{m['ratio_to_pooled_idm']:.3f}")
+    return table
+
+
+def _bootstrap_table(boot: BootstrapResult) -> Table:
+    d = boot.as_dict()
+    table = Table(title=f"Bootstrap over {d['n_events']} training events: {d['n_resamples']} "
+                        f"resamples (seed {d['seed']})")
+    for col in ("parameter", "estimate", "2.5%", "97.5%", "sd"):
+        table.add_column(col, justify="left" if col == "parameter" else "right")
+    for name, p in d["parameters"].items():
+        table.add_row(name, f"{p['estimate']:.4g}", f"{p['low']:.4g}", f"{p['high']:.4g}",
+                      f"{p['std']:.3g}")
     return table
 
 
@@ -107,12 +152,16 @@ def register(app: typer.Typer) -> None:
                  "second fit next to their max-entropy start."
         ),
         fit_steps: int | None = typer.Option(
-            TrajectoryFitOptions().max_steps, "--fit-steps", min=1,
-            help="--method trajectory: replayed steps of each training event."
+            None, "--fit-steps", min=1,
+            help="--method trajectory: replayed steps of each training event (default "
+                 f"{TrajectoryFitOptions().max_steps}); --per-driver: of each first half "
+                 f"(default {PerDriverOptions().fit_steps})."
         ),
-        fit_evals: int = typer.Option(
-            TrajectoryFitOptions().max_nfev, "--fit-evals", min=1,
-            help="--method trajectory / one-step: residual evaluations of least squares."
+        fit_evals: int | None = typer.Option(
+            None, "--fit-evals", min=1,
+            help="--method trajectory / one-step: residual evaluations of least squares "
+                 f"(default {TrajectoryFitOptions().max_nfev}); --per-driver: of each "
+                 f"driver's fit (default {PerDriverOptions().max_nfev})."
         ),
         speed_weight: float = typer.Option(
             0.0, "--speed-weight", min=0.0,
@@ -135,8 +184,23 @@ def register(app: typer.Typer) -> None:
             help="Replay evaluations of the trajectory stage."
         ),
         cv: int | None = typer.Option(
-            None, "--cv", help="K-fold cross-validation over the events (stores no fit)."
+            None, "--cv",
+            help="K-fold cross-validation over the events, each driver's events in one fold "
+                 "(stores no fit)."
         ),
+        per_driver: bool = typer.Option(
+            False, "--per-driver",
+            help="Fit each event's driver on its first half (alone, and MAP with the pooled "
+                 "fit as prior) and an IDM likewise; score on the second halves (stores no "
+                 "fit; --fit-steps / --fit-evals cap the fits, --max-replay-steps the "
+                 "second halves' replays)."
+        ),
+        bootstrap: int | None = typer.Option(
+            None, "--bootstrap",
+            help="B refits on the training events resampled with replacement: 2.5/97.5 "
+                 "percentile intervals of the fitted parameters (stores no fit)."
+        ),
+        seed: int = typer.Option(0, "--seed", help="--bootstrap: the resampling's seed."),
         preview: str = typer.Option(
             "perfect", "--preview",
             help="The human's preview of its leader in the replay: " + ", ".join(PREVIEWS)
@@ -187,6 +251,15 @@ def register(app: typer.Typer) -> None:
                                  f"{method!r}")
             if speed_bound != "road" and road_speed_limit != I80_SPEED_LIMIT_MPS:
                 raise InputError("--road-speed-limit is the bound of --speed-bound road only")
+            studies = [n for n, on in (("--cv", cv is not None), ("--per-driver", per_driver),
+                                       ("--bootstrap", bootstrap is not None)) if on]
+            if len(studies) > 1:
+                raise InputError(f"choose one of --cv, --per-driver, --bootstrap (got "
+                                 f"{' and '.join(studies)})")
+            if seed != 0 and bootstrap is None:
+                raise InputError("--seed is the seed of --bootstrap only")
+            check_int32(bootstrap, "--bootstrap")
+            check_int32(seed, "--seed")
             try:
                 replay = ReplayOptions(preview=preview,  # type: ignore[arg-type]
                                        speed_limit_scale=speed_limit_scale,
@@ -197,14 +270,37 @@ def register(app: typer.Typer) -> None:
                     refine=RefineOptions(max_evaluations=refine_evals,
                                          workers=max(workers, 2)) if refine else None,
                     trajectory=TrajectoryFitOptions(
-                        max_steps=fit_steps, max_nfev=fit_evals, workers=max(workers, 2),
-                        speed_weight_s=speed_weight, fit_speed_limit=fit_speed_limit),
-                    one_step=OneStepFitOptions(max_nfev=fit_evals, workers=max(workers, 2)))
+                        max_steps=fit_steps or TrajectoryFitOptions().max_steps,
+                        max_nfev=fit_evals or TrajectoryFitOptions().max_nfev,
+                        workers=max(workers, 2), speed_weight_s=speed_weight,
+                        fit_speed_limit=fit_speed_limit),
+                    one_step=OneStepFitOptions(
+                        max_nfev=fit_evals or TrajectoryFitOptions().max_nfev,
+                        workers=max(workers, 2)))
             except ValueError as exc:
                 raise InputError(str(exc)) from exc
-            if cv is not None:
+            study: PerDriverReport | BootstrapResult | None = None
+            if per_driver:
+                try:
+                    drivers = PerDriverOptions(
+                        fit_steps=fit_steps or PerDriverOptions().fit_steps,
+                        max_nfev=fit_evals or PerDriverOptions().max_nfev,
+                        eval_steps=max_replay_steps)
+                except ValueError as exc:
+                    raise InputError(str(exc)) from exc
+                study = per_driver_irl(db, tau_h_s=tau_h, ds_m=ds, events_where=events,
+                                       driver_id=driver, options=recipe, per_driver=drivers,
+                                       workers=workers, allow_collisions=allow_collisions,
+                                       progress=progress)
+            elif bootstrap is not None:
+                study = bootstrap_irl(db, bootstrap, seed=seed, tau_h_s=tau_h, ds_m=ds,
+                                      events_where=events, driver_id=driver, options=recipe,
+                                      workers=workers, allow_collisions=allow_collisions,
+                                      progress=progress)
+            elif cv is not None:
                 folds = cross_validate_irl(db, cv, tau_h_s=tau_h, ds_m=ds, events_where=events,
-                                           driver_id=driver, options=recipe, workers=workers,
+                                           driver_id=driver, max_replay_steps=max_replay_steps,
+                                           options=recipe, workers=workers,
                                            allow_collisions=allow_collisions,
                                            progress=progress)
             else:
@@ -212,7 +308,13 @@ def register(app: typer.Typer) -> None:
                                  driver_id=driver, max_replay_steps=max_replay_steps,
                                  options=recipe, workers=workers,
                                  allow_collisions=allow_collisions, progress=progress)
-        if cv is not None:
+        if study is not None:
+            if as_json:
+                echo_json(study.as_dict())
+            else:
+                Console().print(_per_driver_table(study) if isinstance(study, PerDriverReport)
+                                else _bootstrap_table(study))
+        elif cv is not None:
             if as_json:
                 echo_json(folds.as_dict())
             else:

@@ -15,22 +15,22 @@ from __future__ import annotations
 import math
 import time
 import uuid
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass, replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
 from socialav import __version__
 
 from ..irl.demos import EventSamples, WindowSet, scale_speed_limit, windows_from_events
 from ..irl.fit import FitOptions, FitResult
 from ..irl.human_model import (
-    CrossValidation,
     HumanFit,
     HumanFitOptions,
-    cross_validate,
     fit_human,
     validate_human,
 )
@@ -56,8 +56,8 @@ METHOD_DESCRIPTIONS = {
                  "fit; w_a fixed at the start's (the scale)"),
 }
 
-__all__ = ["FitIRLReport", "cross_validate_irl", "fit_human_model", "fit_irl", "human_model",
-           "human_model_doc", "load_fit", "split_events"]
+__all__ = ["ChosenEvents", "FitIRLReport", "fit_human_model", "fit_irl", "fit_recipe",
+           "human_model", "human_model_doc", "load_chosen_events", "load_fit", "split_events"]
 
 
 @dataclass(frozen=True)
@@ -204,6 +204,64 @@ def _human_options(tau_h_s: float | None, ds_m: float | None,
                            fit=options if options is not None else FitOptions())
 
 
+def fit_recipe(tau_h_s: float | None, ds_m: float | None,
+               options: HumanFitOptions | FitOptions | None,
+               max_replay_steps: int | None = None) -> HumanFitOptions:
+    """The recipe ``fit_irl`` fits with: the pins checked (``InputError``) and applied, the
+    replay's step cap set."""
+    _check_pins(tau_h_s, ds_m)
+    if max_replay_steps is not None and max_replay_steps < 1:
+        raise InputError(f"the replay step cap must be positive, got {max_replay_steps}")
+    recipe = _human_options(tau_h_s, ds_m, options)
+    if max_replay_steps is not None:
+        recipe = replace(recipe, replay=replace(recipe.replay, max_steps=max_replay_steps))
+    return recipe
+
+
+@dataclass(frozen=True)
+class ChosenEvents:
+    """The events a filter chose, in ``event_id`` order: their ids, ``split`` column values,
+    samples and drivers (``driver_key``)."""
+
+    path: Path
+    event_ids: tuple[int, ...]
+    splits: tuple[str | None, ...]
+    events: tuple[EventSamples, ...]
+    drivers: tuple[str, ...]
+
+
+def driver_key(row: Mapping[Hashable, Any]) -> str:
+    """Who drove an event: its ``driver_id`` (simulator demonstrations), else its follower
+    vehicle, which NGSIM numbers per location and period (56 of the 120 shared I-80 pairs
+    share their follower_id with a pair of another period), else the event itself."""
+    if not pd.isna(row.get("driver_id")):
+        return f"driver {row['driver_id']}"
+    if not pd.isna(row.get("follower_id")):
+        return (f"source {row.get('source_id')} / {row.get('location')} / {row.get('period')}"
+                f" / vehicle {int(row['follower_id'])}")
+    return f"event {int(row['event_id'])}"
+
+
+def load_chosen_events(db: Path | str, *, events_where: str | None = None,
+                       driver_id: str | None = None, allow_collisions: bool = False
+                       ) -> ChosenEvents:
+    """The chosen events of ``db`` read-only, refused (``InputError``) as ``fit_irl``
+    refuses them: a missing database, no match, collisions unless allowed, NaN samples."""
+    path = Path(db)
+    if not path.exists():
+        raise InputError("database does not exist (run `socialav ingest` first)", path)
+    filtered = _filtered_ids(path, events_where, driver_id)
+    with Store(path, read_only=True) as store:
+        ids, splits, by_id = _chosen_events(store, events_where, driver_id, filtered,
+                                            allow_collisions)
+        rows = store.list_events(event_ids=ids).to_dict("records")
+    drivers = {int(r["event_id"]): driver_key(r) for r in rows}
+    events = tuple(by_id[e] for e in ids)
+    _windows(list(events), "events")
+    return ChosenEvents(path=path, event_ids=tuple(ids), splits=tuple(splits), events=events,
+                        drivers=tuple(drivers[e] for e in ids))
+
+
 def fit_irl(
     db: Path | str,
     *,
@@ -226,12 +284,7 @@ def fit_irl(
     ranges, or chosen events with negative gaps (collisions) unless ``allow_collisions``.
     """
     report = progress
-    _check_pins(tau_h_s, ds_m)
-    if max_replay_steps is not None and max_replay_steps < 1:
-        raise InputError(f"the replay step cap must be positive, got {max_replay_steps}")
-    recipe = _human_options(tau_h_s, ds_m, options)
-    if max_replay_steps is not None:
-        recipe = replace(recipe, replay=replace(recipe.replay, max_steps=max_replay_steps))
+    recipe = fit_recipe(tau_h_s, ds_m, options, max_replay_steps)
     path = Path(db)
     if not path.exists():
         raise InputError("database does not exist (run `socialav ingest` first)", path)
@@ -342,43 +395,3 @@ def human_model_doc(replay: ReplayOptions, with_step_cap: bool = True) -> dict[s
 def _new_fit_id() -> str:
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%S")
     return f"irl-{stamp}-{uuid.uuid4().hex[:8]}"
-
-
-def cross_validate_irl(
-    db: Path | str,
-    k: int,
-    *,
-    tau_h_s: float | None = None,
-    ds_m: float | None = None,
-    events_where: str | None = None,
-    driver_id: str | None = None,
-    options: HumanFitOptions | FitOptions | None = None,
-    workers: int = 1,
-    allow_collisions: bool = False,
-    progress: Progress = no_progress,
-) -> CrossValidation:
-    """K-fold cross-validation over ALL chosen events (the split column is ignored) of the
-    human recipe against an IDM calibrated per fold; nothing is stored."""
-    _check_pins(tau_h_s, ds_m)
-    if k < 2:
-        raise InputError(f"--cv needs K >= 2 folds, got {k}")
-    recipe = _human_options(tau_h_s, ds_m, options)
-    path = Path(db)
-    if not path.exists():
-        raise InputError("database does not exist (run `socialav ingest` first)", path)
-    filtered = _filtered_ids(path, events_where, driver_id)
-    with Store(path, read_only=True) as store:
-        progress("loading events", 0.05)
-        ids, _, by_id = _chosen_events(store, events_where, driver_id, filtered,
-                                       allow_collisions)
-    events = [by_id[e] for e in ids]
-    if len(events) < k:
-        raise InputError(f"--cv {k} needs at least {k} events, the filter chose {len(events)}",
-                         path)
-    _windows(events, "events")
-    progress(f"{k}-fold cross-validation over {len(events)} events", 0.1)
-    try:
-        return cross_validate(events, k, recipe,
-                              executor=LocalEngine(workers) if workers > 1 else None)
-    except ValueError as exc:
-        raise InputError(str(exc), path) from exc

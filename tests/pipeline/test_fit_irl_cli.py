@@ -239,11 +239,13 @@ def test_refine_stores_its_own_fit_next_to_the_irl_start(sim_db: Path) -> None:
 
 def test_cv_reports_the_ratio_spread_and_stores_nothing(sim_db: Path) -> None:
     before = _fingerprint(sim_db)
-    code, out, err = _run(["--db", str(sim_db), "--cv", "3", "--json"])
+    code, out, err = _run(["--db", str(sim_db), "--cv", "2", "--json"])
     assert code == 0, err
     doc = json.loads(out)
-    assert doc["k"] == 3 and len(doc["folds"]) == 3
-    assert sum(f["n_events"] for f in doc["folds"]) == 6
+    assert doc["k"] == 2 and len(doc["folds"]) == 2
+    # two simulator drivers of three runs each: one driver per fold (issue 28)
+    assert doc["fold_by"] == "driver" and doc["n_drivers"] == 2
+    assert [f["n_events"] for f in doc["folds"]] == [3, 3]
     ratios = [f["ratio"] for f in doc["folds"]]
     assert doc["ratio_mean"] == pytest.approx(float(np.mean(ratios)))
     assert doc["ratio_std"] == pytest.approx(float(np.std(ratios, ddof=1)))
