@@ -15,7 +15,8 @@ from .cmd_common import (
     stderr_progress,
     user_errors,
 )
-from .options import check_db_path, check_workers
+from .evaluate import default_record_dir
+from .options import check_db_path, check_workers, check_writable_folder
 from .store import DEFAULT_DB
 from .sumo.sweep import run_sumo_sweep
 
@@ -38,6 +39,7 @@ def _table(doc: dict) -> str:
             f" {_num(m['min_ttc_s'], '7.2f')} {_num(m['fuel_l_per_100km'], '8.2f')}"
             f" {_num(m['sumo_fuel_l_per_100km'], '7.2f')} {m['collisions']:4d}"
             f" {m['teleports']:4d} {_num(run['timing_s']['wall'], '7.1f')}")
+    lines += [f"  recording: {run['rrd']}" for run in doc["runs"] if run.get("rrd")]
     if doc["runs"]:
         first = doc["runs"][0]
         info = first["network_info"]
@@ -95,9 +97,10 @@ def register(app: typer.Typer) -> None:
             "ray://HOST:10001); default: a local Ray of --workers CPUs.")] = None,
         workers: WorkersOption = 0,
         record: Annotated[Path | None, typer.Option(
-            help="Folder for recordings (not built yet for SUMO runs).")] = None,
-        no_record: Annotated[bool, typer.Option("--no-record", help="Write no recordings "
-                                                "(the default for now).")] = False,
+            help="Folder for the Rerun .rrd recordings, one per run (default: recordings/ "
+            "next to the db).")] = None,
+        no_record: Annotated[bool, typer.Option("--no-record", help="Write no recordings.")]
+        = False,
         ssm: Annotated[bool, typer.Option(help="Run SUMO's SSM device (TTC, DRAC).")] = True,
         preview: Annotated[str, typer.Option(
             help="The AVs' preview of their leader: speed (held) | accel (its acceleration "
@@ -124,12 +127,14 @@ def register(app: typer.Typer) -> None:
         with user_errors(), stderr_progress("sumo") as progress:
             check_db_path(db)
             workers = check_workers(workers)
+            record_dir = None if no_record else check_writable_folder(
+                record or default_record_dir(db), "--record")
             result = run_sumo_sweep(
                 db, network=network, vehicles=vehicles, ring_length_m=ring_length_m,
                 av_share=av_share, av_controller=av_controller, svo=svo, human=human,
                 av_model=av_model, seeds=seeds, steps=steps, warmup_s=warmup_s,
                 workers=workers, solver=solver, ssm=ssm, store=store, adapt=adapt,
-                engine=engine, record_dir=None if no_record else record, preview=preview,
+                engine=engine, record_dir=record_dir, preview=preview,
                 engage_s=engage_s, jitter_m=jitter_m, highway_veh_h=highway_veh_h,
                 ramp_veh_h=ramp_veh_h, ray_address=ray_address, progress=progress)
         doc = result.to_dict()

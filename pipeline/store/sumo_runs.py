@@ -47,6 +47,8 @@ class StoredSumoRun(Protocol):
     def metric_settings(self) -> dict[str, Any]: ...
     @property
     def trajectory(self) -> dict[str, Any]: ...
+    @property
+    def rrd_path(self) -> str | None: ...
 
     def config(self) -> dict[str, Any]: ...
 
@@ -58,7 +60,7 @@ def insert_sumo_runs(db: Database, runs: Sequence[StoredSumoRun]) -> None:
             cfg = {**r.config(), "svo": r.svo, "code_version": __version__}
             db.insert_frame("runs", pd.DataFrame([{
                 "run_id": r.run_id, "scenario": r.scenario, "svo": r.svo, "fit_id": r.fit_id,
-                "config": json.dumps(cfg), "rrd_path": None, "sweep_id": r.sweep_id,
+                "config": json.dumps(cfg), "rrd_path": r.rrd_path, "sweep_id": r.sweep_id,
                 "av_model": r.av_model, "hv0_model": f"sumo:{r.human['spec']}",
                 "adaptation": None, "av_controller": r.av_controller,
                 "metric_settings": json.dumps(r.metric_settings)}]))

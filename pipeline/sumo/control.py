@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from ...controllers.baselines import FollowerStopper, make_controller
-from ...controllers.followers import Ahead, AVFollower, Follower
+from ...controllers.followers import Ahead, AVFollower, Decision, Follower
 from ...controllers.model import LongitudinalModel
 from ...controllers.params import HumanModel
 from ...controllers.stackelberg import StackelbergController
@@ -66,8 +66,9 @@ SPARE_LAPS = 4
 class SumoJob:
     """One run, picklable: the ring, the humans, the AV slots (ring order) and controller, the
     angle, the AV's believed human, FollowerStopper's command speed [m/s], seed, steps of
-    0.1 s, whether SUMO's SSM device runs, the leader preview (``PREVIEWS``) and when the
-    controllers take over [s] (before, the AVs drive as SUMO's humans)."""
+    0.1 s, whether SUMO's SSM device runs, the leader preview (``PREVIEWS``), when the
+    controllers take over [s] (before, the AVs drive as SUMO's humans) and the folder of its
+    recording (None: not recorded)."""
 
     run_id: str
     network: RingNetwork
@@ -85,6 +86,7 @@ class SumoJob:
     preview: str = "speed"
     engage_s: float = 0.0
     jitter_m: float = 0.0
+    record_dir: str | None = None
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
@@ -108,7 +110,8 @@ class SimTrace:
     """What one run recorded, (T, N) arrays in ring order (``SumoJob.vehicle_ids``): t_s [s],
     speed [m/s], SUMO's acceleration [m/s^2], bumper gap to the leader [m], odometer [m], fuel
     rate [mg/s]; the AVs' decision times [s] (T, n_AV) and fallbacks; SUMO's collision and
-    teleport counts; the SSM output file (None without the device); wall times [s]."""
+    teleport counts; the SSM output file (None without the device); wall times [s]; for a
+    recorded run, each Stackelberg AV's planned speeds by (AV id, step)."""
 
     t_s: np.ndarray
     speed_mps: np.ndarray
@@ -127,6 +130,7 @@ class SimTrace:
     wall_s: float = 0.0
     sumo_s: float = 0.0
     controller_s: float = 0.0
+    plans: dict[tuple[str, int], np.ndarray] | None = None
 
 
 def import_libsumo():  # type: ignore[no-untyped-def]
@@ -209,10 +213,10 @@ class LeaderPreview:
 
 def decide_and_apply(veh: Any, vid: str, follower: Follower, state: np.ndarray,
                      lead: tuple[float, float], behind: np.ndarray, preview: LeaderPreview
-                     ) -> tuple[float, float, str | None]:
+                     ) -> tuple[float, float, Decision]:
     """One AV's decision from its ``state`` and its leader's (speed, acceleration), applied to
     SUMO (module docstring): (the new acceleration state of its lagged model, the decision's
-    time [s], its fallback kind or None)."""
+    time [s], the decision)."""
     lead_v, lead_a = lead
     td = time.perf_counter()
     decision = follower.decide(state, Ahead(lead_v, preview(lead_v, lead_a)), behind)
@@ -220,7 +224,7 @@ def decide_and_apply(veh: Any, vid: str, follower: Follower, state: np.ndarray,
     nxt, _ = follower.advance(state, decision.u_mps2, lead_v, DT_S)
     v_next = max(float(nxt[1]), 0.0)
     veh.setAcceleration(vid, (v_next - float(state[1])) / DT_S, DT_S)
-    return float(nxt[2]), spent, decision.fallback or None
+    return float(nxt[2]), spent, decision
 
 
 def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
@@ -230,11 +234,13 @@ def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
     lead, back = (slot + 1) % n, (slot - 1) % n
     state = np.array([out.gap_m[k, slot], out.speed_mps[k, slot], accel_state_mps2])
     behind = np.array([out.gap_m[k, back], out.speed_mps[k, back], out.accel_mps2[k, back]])
-    a_next, out.decision_s[k, j], fallback = decide_and_apply(
+    a_next, out.decision_s[k, j], decision = decide_and_apply(
         veh, vid, follower, state, (float(out.speed_mps[k, lead]),
                                     float(out.accel_mps2[k, lead])), behind, preview)
-    if fallback:
-        out.fallbacks[fallback] = out.fallbacks.get(fallback, 0) + 1
+    if decision.fallback:
+        out.fallbacks[decision.fallback] = out.fallbacks.get(decision.fallback, 0) + 1
+    if out.plans is not None and decision.plan_speed_mps is not None:
+        out.plans[(vid, k)] = np.asarray(decision.plan_speed_mps, dtype=float)
     return a_next
 
 
@@ -251,7 +257,8 @@ def simulate(job: SumoJob) -> SimTrace:
     out = SimTrace(t_s=np.arange(steps + 1) * DT_S, speed_mps=np.zeros(shape),
                    accel_mps2=np.zeros(shape), gap_m=np.zeros(shape),
                    odometer_m=np.zeros(shape), fuel_mg_s=np.zeros(shape),
-                   decision_s=np.full((steps + 1, len(avs)), np.nan))
+                   decision_s=np.full((steps + 1, len(avs)), np.nan),
+                   plans={} if job.record_dir else None)
     preview = LeaderPreview(model.horizon, job.preview, job.network.speed_limit_mps)
     engage_k = int(round(job.engage_s / DT_S))
     t_start = time.perf_counter()

@@ -55,7 +55,8 @@ FREE_ROAD_GAP_M = 250.0
 class MergeJob:
     """One merge run, picklable: the network, the humans, the AV share, controller and angle,
     the AV's believed human, FollowerStopper's command speed [m/s], seed, steps of 0.1 s,
-    SUMO's SSM device, the leader preview, and when the controllers take over [s]."""
+    SUMO's SSM device, the leader preview, when the controllers take over [s] and the folder
+    of its recording (None: not recorded)."""
 
     run_id: str
     network: MergeNetwork
@@ -71,6 +72,7 @@ class MergeJob:
     ssm: bool = True
     preview: str = "speed"
     engage_s: float = 0.0
+    record_dir: str | None = None
 
     def vehicles(self) -> list[tuple[str, str, float]]:
         """(id, route, departure [s]) of every vehicle of the run, in departure order
@@ -138,7 +140,8 @@ class MergeTrace:
     """What one merge run recorded: each vehicle's series (by id), the AVs' decision times
     [s], fallbacks by kind, the vehicles the detector saw with the step each was first seen,
     SUMO's collision and teleport counts, the vehicles inserted and still waiting at the end,
-    the SSM output and wall times [s]."""
+    the SSM output and wall times [s]; the slowest AV decision of each step [s] and, for a
+    recorded run, each Stackelberg AV's planned speeds by (AV id, step)."""
 
     series: dict[str, VehicleSeries] = field(default_factory=dict)
     decision_s: list[float] = field(default_factory=list)
@@ -154,6 +157,8 @@ class MergeTrace:
     wall_s: float = 0.0
     sumo_s: float = 0.0
     controller_s: float = 0.0
+    plans: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
+    slowest_step_s: dict[int, float] = field(default_factory=dict)
 
 
 def _sample(veh: Any, net: MergeNetwork, out: MergeTrace, k: int, ids: list[str],
@@ -258,12 +263,16 @@ def _steps(sumo: Any, job: MergeJob, out: MergeTrace, avs: dict[str, tuple[Follo
                     lead_id = veh.getLeader(vid, LEADER_SEARCH_M)[0]
                     lead_a = now[lead_id][1] if lead_id in now else 0.0
                 state = np.array([gap, now[vid][0], a_state[0]])
-                a_state[0], spent, fallback = decide_and_apply(
+                a_state[0], spent, decision = decide_and_apply(
                     veh, vid, follower, state, (lead_v, lead_a), _behind(veh, vid, now, min_gap),
                     preview)
                 out.decision_s.append(spent)
-                if fallback:
-                    out.fallbacks[fallback] = out.fallbacks.get(fallback, 0) + 1
+                out.slowest_step_s[k] = max(out.slowest_step_s.get(k, 0.0), spent)
+                if decision.fallback:
+                    out.fallbacks[decision.fallback] = out.fallbacks.get(decision.fallback,
+                                                                         0) + 1
+                if job.record_dir and decision.plan_speed_mps is not None:
+                    out.plans[(vid, k)] = np.asarray(decision.plan_speed_mps, dtype=float)
         t0 = time.perf_counter()
         ctrl_s += t0 - t1
         sumo.simulationStep()

@@ -38,8 +38,8 @@ from .humans import HumanDriver, critical_speed
 from .merge_control import MergeJob, MergeTrace, simulate_merge
 from .merge_network import MergeNetwork
 from .metrics import GASOLINE_DENSITY_G_PER_L, series_metrics, ssm_figures
-from .records import SumoRunResult, solver_stats
-from .trajectory import merge_trajectory
+from .records import SumoRunResult, solver_stats, with_recording
+from .trajectory import merge_recording_data, merge_trajectory
 
 MERGE_WARMUP_S = 60.0
 MIN_SAMPLES = 10
@@ -54,7 +54,8 @@ def merge_warmup_s(steps: int) -> float:
 def merge_jobs(net: MergeNetwork, human: HumanDriver, *, shares: Sequence[float],
                controllers: Sequence[str], angles: Sequence[float], seeds: Sequence[int],
                steps: int, belief: HumanModel, solver: str, ssm: bool, preview: str = "speed",
-               engage_s: float = 0.0) -> list[tuple[MergeJob, float]]:
+               engage_s: float = 0.0, record_dir: str | None = None
+               ) -> list[tuple[MergeJob, float]]:
     """The runs of the matrix (as the ring's, ``sweep``): share 0 once per seed without AVs;
     every other share, the Stackelberg AV at every angle and each other controller once."""
     command = critical_speed(human, net.speed_limit_mps)
@@ -68,7 +69,8 @@ def merge_jobs(net: MergeNetwork, human: HumanDriver, *, shares: Sequence[float]
                     run_id=f"run-{uuid.uuid4().hex[:12]}", network=net, human=human,
                     av_share=share, av_controller=name, svo=angle, av_model=belief,
                     command_speed_mps=command, seed=seed, steps=steps, solver=solver,
-                    ssm=ssm, preview=preview, engage_s=engage_s), share))
+                    ssm=ssm, preview=preview, engage_s=engage_s, record_dir=record_dir),
+                    share))
     return out
 
 
@@ -129,7 +131,7 @@ def run_merge_job(job: MergeJob, warmup_s: float, share: float) -> SumoRunResult
     k0 = int(math.ceil(warmup_s / DT_S - 1e-9))
     vehicles = merge_vehicle_metrics(trace, k0)
     av_ids = tuple(v for v in trace.series if v.startswith("av"))
-    return SumoRunResult(
+    result = SumoRunResult(
         run_id=job.run_id, scenario="sumo:merge", network="merge", ring_length_m=None,
         nominal_ring_length_m=None, network_info=job.network.info(), av_share=share,
         av_ids=av_ids, av_controller=job.av_controller, svo=job.svo, seed=job.seed,
@@ -143,3 +145,4 @@ def run_merge_job(job: MergeJob, warmup_s: float, share: float) -> SumoRunResult
         solver=solver_stats(np.asarray(trace.decision_s), trace.fallbacks, job.solver),
         wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
         trajectory=merge_trajectory(trace))
+    return with_recording(result, job.record_dir, lambda: merge_recording_data(trace, job))

@@ -71,6 +71,7 @@ class SumoRunResult:
     controller_s: float
     sweep_id: str | None = None
     trajectory: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    rrd_path: str | None = None
 
     def config(self) -> dict[str, Any]:
         """The ``runs.config`` JSON: what the run was and its per-run metrics."""
@@ -93,7 +94,7 @@ class SumoRunResult:
                 **self.config(), "av_controller": self.av_controller, "svo": self.svo,
                 "av_model": self.av_model, "fit_id": self.fit_id,
                 "vehicles": {name: v.as_dict() for name, v in self.vehicles.items()},
-                "metric_settings": self.metric_settings, "rrd": None}
+                "metric_settings": self.metric_settings, "rrd": self.rrd_path}
 
 
 @dataclass(frozen=True)
@@ -109,3 +110,21 @@ class SumoSweepResult:
     def to_dict(self) -> dict[str, Any]:
         return {"sweep_id": self.sweep_id, "runs": [r.to_dict() for r in self.runs],
                 "stored": self.stored}
+
+
+def with_recording(result: SumoRunResult, record_dir: str | None, data: Any) -> SumoRunResult:
+    """``result`` with its recording written into ``record_dir`` (``sumo.recording``) from
+    ``data`` (a ``RecordingData``, or a callable that makes it), unchanged without a folder."""
+    if record_dir is None:
+        return result
+    from dataclasses import replace
+    from pathlib import Path
+
+    from .recording import meta_markdown, recording_name, write_recording
+
+    name = recording_name(result.network, result.av_controller, result.av_share, result.svo,
+                          result.seed, result.run_id)
+    built = data() if callable(data) else data
+    path = write_recording(Path(record_dir) / name, result.run_id, built,
+                           meta_markdown({**result.to_dict(), "solver": result.solver}))
+    return replace(result, rrd_path=path)

@@ -67,8 +67,8 @@ from .merge_network import MergeSettings, build_merge
 from .merge_runs import merge_jobs, merge_warmup_s, run_merge_job
 from .metrics import run_figures, vehicle_metrics, warmup_index
 from .network import RingNetwork, build_ring, require_sumo
-from .records import SumoRunResult, SumoSweepResult, solver_stats
-from .trajectory import ring_trajectory
+from .records import SumoRunResult, SumoSweepResult, solver_stats, with_recording
+from .trajectory import ring_recording_data, ring_trajectory
 
 NETWORKS = ("ring", "merge")
 RING_SPEED_LIMIT_MPS = 30.0
@@ -127,7 +127,7 @@ def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunR
     trace = simulate(job)
     k0 = warmup_index(trace.t_s, warmup_s)
     vehicles = vehicle_metrics(trace, job, k0)
-    return SumoRunResult(
+    result = SumoRunResult(
         run_id=job.run_id, scenario="sumo:ring", network="ring",
         ring_length_m=job.network.length_m, nominal_ring_length_m=job.network.nominal_length_m,
         network_info={"ring_length_built_m": job.network.length_m,
@@ -144,6 +144,7 @@ def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunR
         solver=solver_stats(trace.decision_s, trace.fallbacks, job.solver),
         wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
         trajectory=ring_trajectory(trace, job))
+    return with_recording(result, job.record_dir, lambda: ring_recording_data(trace, job))
 
 
 def _model_label(model: HumanModel) -> str:
@@ -153,7 +154,8 @@ def _model_label(model: HumanModel) -> str:
 def sumo_jobs(ring: RingNetwork, human: HumanDriver, *, vehicles: int, shares: Sequence[float],
               controllers: Sequence[str], angles: Sequence[float], seeds: Sequence[int],
               steps: int, belief: HumanModel, solver: str, ssm: bool, preview: str = "speed",
-              engage_s: float = 0.0, jitter_m: float = 0.0) -> list[tuple[SumoJob, float]]:
+              engage_s: float = 0.0, jitter_m: float = 0.0, record_dir: str | None = None
+              ) -> list[tuple[SumoJob, float]]:
     """The runs of the matrix (module docstring), with their shares."""
     gap = ring.length_m / vehicles - VEHICLE_LENGTH_M
     command = uniform_equilibrium_speed(human, gap, ring.speed_limit_mps)
@@ -170,7 +172,7 @@ def sumo_jobs(ring: RingNetwork, human: HumanDriver, *, vehicles: int, shares: S
                     av_controller=name, svo=angle, av_model=belief,
                     command_speed_mps=command, seed=seed, steps=steps, solver=solver,
                     ssm=ssm, preview=preview, engage_s=engage_s,
-                    jitter_m=jitter_m), share))
+                    jitter_m=jitter_m, record_dir=record_dir), share))
     return out
 
 
@@ -205,8 +207,6 @@ def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *
         raise NotYetError("--adapt is not built yet for SUMO runs")
     if engine not in ("local", "ray"):
         raise InputError(f"--engine must be local or ray, got {engine!r}")
-    if record_dir is not None:
-        raise NotYetError("--record: recordings of SUMO runs are not built yet (--no-record)")
     if vehicles < 2:
         raise InputError(f"--vehicles must be at least 2, got {vehicles}")
     if steps < 10:
@@ -241,8 +241,9 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     merge's demand (``merge_network``; its defaults when None); ``engine``: ``local`` (a pool
     of worker processes) or ``ray`` (each run a Ray task, on a local Ray of ``workers`` CPUs
     or the cluster at ``ray_address``; a job carries its network's XML, so it runs on any
-    node with socialav[sumo]). ``adapt``, ``record_dir`` and a user's ``.sumocfg`` are not
-    built yet (NotYetError).
+    node with socialav[sumo]); ``record_dir``: a Rerun recording of each run there
+    (``sumo.recording``; None: none), removed again when the sweep fails or is interrupted.
+    ``adapt`` and a user's ``.sumocfg`` are not built yet (NotYetError).
     InputError for bad options; nothing is stored then."""
     db = Path(db)
     _check(network, vehicles, steps, workers, solver, adapt=adapt, engine=engine,
@@ -282,6 +283,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
         "steps": steps, "warmup_s": warm, "ssm": ssm, "preview": preview,
         "engage_s": engage_s, "solver": solver, "workers": n_workers,
         "scenarios": [f"sumo:{network}"], "engine": engine}
+    rec = None if record_dir is None else str(Path(record_dir).resolve())
     with tempfile.TemporaryDirectory(prefix=f"socialav-{network}-") as tmp:
         jobs: list[tuple[SumoJob | MergeJob, float]]
         if network == "ring":
@@ -289,7 +291,8 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
             jobs = list(sumo_jobs(ring, driver, vehicles=vehicles, shares=shares,
                                   controllers=controllers, angles=angles, seeds=seed_list,
                                   steps=steps, belief=belief, solver=solver, ssm=ssm,
-                                  preview=preview, engage_s=engage_s, jitter_m=jitter_m))
+                                  preview=preview, engage_s=engage_s, jitter_m=jitter_m,
+                                  record_dir=rec))
             options.update(vehicles=vehicles, ring_length_m=ring_length_m,
                            ring_length_built_m=ring.length_m, jitter_m=jitter_m)
             what = f"ring {ring.length_m:.2f} m, {vehicles} vehicles"
@@ -297,14 +300,19 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
             net = build_merge(Path(tmp), merge)
             jobs = list(merge_jobs(net, driver, shares=shares, controllers=controllers,
                                    angles=angles, seeds=seed_list, steps=steps, belief=belief,
-                                   solver=solver, ssm=ssm, preview=preview, engage_s=engage_s))
+                                   solver=solver, ssm=ssm, preview=preview, engage_s=engage_s,
+                                   record_dir=rec))
             options.update(merge=net.info())
             what = (f"merge {net.length_m:.0f} m, highway {merge.highway_veh_h:g} veh/h, ramp "
                     f"{merge.ramp_veh_h:g} veh/h")
         progress(f"{what}, {len(jobs)} run(s), {min(n_workers, len(jobs))} worker(s), humans "
                  f"{driver.spec}", 0.0)
-        results = (_run_ray(jobs, warm, n_workers, ray_address, progress) if engine == "ray"
-                   else _run_all(jobs, warm, n_workers, progress))
+        try:
+            results = (_run_ray(jobs, warm, n_workers, ray_address, progress)
+                       if engine == "ray" else _run_all(jobs, warm, n_workers, progress))
+        except BaseException:
+            _remove_recordings(rec, [job.run_id for job, _ in jobs])
+            raise
     results = [replace(r, sweep_id=sweep_id) for r in results]
     if store:
         with Store(db) as writer, writer.transaction():
@@ -313,6 +321,8 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                 hv0_model=f"sumo:{driver.spec}", fit_id=belief.fit_id, max_steps=steps,
                 engine=engine, n_runs=len(results), code_version=__version__))
             insert_sumo_runs(writer, results)
+    elif rec is not None:
+        progress("not stored: the recordings are kept", 1.0)
     return SumoSweepResult(sweep_id=sweep_id, runs=tuple(results), workers=n_workers,
                            stored=store, options=options)
 
@@ -352,3 +362,12 @@ def _run_ray(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, work
             done += len(batch)
             progress(f"run {done}/{len(tasks)} (ray)", done / len(tasks))
     return [r for r in out if r is not None]
+
+
+def _remove_recordings(record_dir: str | None, run_ids: list[str]) -> None:
+    """Remove the recordings of an interrupted sweep's runs (none of them was stored)."""
+    if record_dir is None or not Path(record_dir).is_dir():
+        return
+    for run_id in run_ids:
+        for path in Path(record_dir).glob(f"sumo-*_{run_id}.rrd"):
+            path.unlink(missing_ok=True)

@@ -16,7 +16,8 @@ import numpy as np
 from .control import SimTrace, SumoJob
 
 if TYPE_CHECKING:
-    from .merge_control import MergeTrace
+    from .merge_control import MergeJob, MergeTrace
+    from .recording import RecordingData
 
 TRAJECTORY_EVERY = 10   # steps of 0.1 s: one sample a second
 COLUMNS = ("k", "position_m", "speed_mps", "gap_m", "accel_mps2")
@@ -45,3 +46,36 @@ def merge_trajectory(trace: MergeTrace) -> dict[str, np.ndarray]:
         for name in COLUMNS:
             parts[name].append(s[name][keep])
     return {name: (np.concatenate(v) if v else np.zeros(0)) for name, v in parts.items()}
+
+
+def ring_recording_data(trace: SimTrace, job: SumoJob) -> RecordingData:
+    """A ring run at every step, for its recording (``recording``)."""
+    from .recording import RecordingData
+
+    steps, n = trace.t_s.size, len(job.vehicle_ids)
+    slowest = np.where(np.isfinite(trace.decision_s), trace.decision_s, -1.0).max(
+        axis=1, initial=-1.0)
+    return RecordingData(
+        k=np.repeat(np.arange(steps), n),
+        vehicle=np.tile(np.asarray(job.vehicle_ids, dtype=object), steps),
+        position_m=((trace.start_m[None, :] + trace.odometer_m) % job.network.length_m).ravel(),
+        speed_mps=trace.speed_mps.ravel(), plans=trace.plans or {},
+        step_s={int(k): float(x) for k, x in enumerate(slowest) if x >= 0.0},
+        network="ring", length_m=job.network.length_m,
+        speed_limit_mps=job.network.speed_limit_mps, total_m=job.network.length_m)
+
+
+def merge_recording_data(trace: MergeTrace, job: MergeJob) -> RecordingData:
+    """A merge run at every step, for its recording (``recording``)."""
+    from .recording import RecordingData
+
+    parts = [(vid, s.arrays()) for vid, s in trace.series.items()]
+    net = job.network
+    return RecordingData(
+        k=np.concatenate([a["k"] for _, a in parts]).astype(int) if parts else np.zeros(0, int),
+        vehicle=np.concatenate([np.full(a["k"].size, vid, dtype=object) for vid, a in parts])
+        if parts else np.zeros(0, dtype=object),
+        position_m=np.concatenate([a["position_m"] for _, a in parts]) if parts else np.zeros(0),
+        speed_mps=np.concatenate([a["speed_mps"] for _, a in parts]) if parts else np.zeros(0),
+        plans=trace.plans, step_s=trace.slowest_step_s, network="merge",
+        length_m=net.highway_built_m, speed_limit_mps=net.speed_limit_mps, total_m=net.length_m)
