@@ -80,7 +80,9 @@ def register(app: typer.Typer) -> None:
         av_model: Annotated[str | None, typer.Option(
             "--av-model", help="What the Stackelberg AV believes the human behind it is: "
             "default | fit:FIT_ID | weights:... (as evaluate).")] = None,
-        adapt: Annotated[bool, typer.Option("--adapt", help="Online IRL (not built yet).")]
+        adapt: Annotated[bool, typer.Option(
+            "--adapt", help="Each Stackelberg AV learns the human behind it online, from "
+            "--av-model as its prior (the ring only).")]
         = False,
         human: Annotated[str, typer.Option(
             help="SUMO's humans: idm | krauss | eidm, optionally NAME:key=value,... with SUMO "

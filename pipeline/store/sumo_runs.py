@@ -49,6 +49,8 @@ class StoredSumoRun(Protocol):
     def trajectory(self) -> dict[str, Any]: ...
     @property
     def rrd_path(self) -> str | None: ...
+    @property
+    def adaptation(self) -> dict[str, Any] | None: ...
 
     def config(self) -> dict[str, Any]: ...
 
@@ -62,7 +64,8 @@ def insert_sumo_runs(db: Database, runs: Sequence[StoredSumoRun]) -> None:
                 "run_id": r.run_id, "scenario": r.scenario, "svo": r.svo, "fit_id": r.fit_id,
                 "config": json.dumps(cfg), "rrd_path": r.rrd_path, "sweep_id": r.sweep_id,
                 "av_model": r.av_model, "hv0_model": f"sumo:{r.human['spec']}",
-                "adaptation": None, "av_controller": r.av_controller,
+                "adaptation": (None if r.adaptation is None else json.dumps(r.adaptation)),
+                "av_controller": r.av_controller,
                 "metric_settings": json.dumps(r.metric_settings)}]))
             rows = []
             for name, v in r.vehicles.items():

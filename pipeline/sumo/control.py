@@ -49,6 +49,8 @@ from ...controllers.followers import Ahead, AVFollower, Decision, Follower
 from ...controllers.model import LongitudinalModel
 from ...controllers.params import HumanModel
 from ...controllers.stackelberg import StackelbergController
+from ...irl.adaptive import AdaptiveAVFollower
+from ...irl.online import Belief, OnlineIRL
 from .humans import VEHICLE_LENGTH_M, HumanDriver
 from .network import RING_EDGES, RingNetwork
 
@@ -67,8 +69,9 @@ class SumoJob:
     """One run, picklable: the ring, the humans, the AV slots (ring order) and controller, the
     angle, the AV's believed human, FollowerStopper's command speed [m/s], seed, steps of
     0.1 s, whether SUMO's SSM device runs, the leader preview (``PREVIEWS``), when the
-    controllers take over [s] (before, the AVs drive as SUMO's humans) and the folder of its
-    recording (None: not recorded)."""
+    controllers take over [s] (before, the AVs drive as SUMO's humans), the folder of its
+    recording (None: not recorded) and whether a Stackelberg AV learns the human behind it
+    online (``adapt``: ``irl.adaptive.AdaptiveAVFollower``, as ``evaluate --adapt``)."""
 
     run_id: str
     network: RingNetwork
@@ -87,6 +90,7 @@ class SumoJob:
     engage_s: float = 0.0
     jitter_m: float = 0.0
     record_dir: str | None = None
+    adapt: bool = False
 
     @property
     def vehicle_ids(self) -> tuple[str, ...]:
@@ -111,7 +115,8 @@ class SimTrace:
     speed [m/s], SUMO's acceleration [m/s^2], bumper gap to the leader [m], odometer [m], fuel
     rate [mg/s]; the AVs' decision times [s] (T, n_AV) and fallbacks; SUMO's collision and
     teleport counts; the SSM output file (None without the device); wall times [s]; for a
-    recorded run, each Stackelberg AV's planned speeds by (AV id, step)."""
+    recorded run, each Stackelberg AV's planned speeds by (AV id, step); of an adaptive run,
+    each AV's beliefs from its prior through every update."""
 
     t_s: np.ndarray
     speed_mps: np.ndarray
@@ -131,6 +136,7 @@ class SimTrace:
     sumo_s: float = 0.0
     controller_s: float = 0.0
     plans: dict[tuple[str, int], np.ndarray] | None = None
+    beliefs: dict[str, list[Belief]] = field(default_factory=dict)
 
 
 def import_libsumo():  # type: ignore[no-untyped-def]
@@ -165,6 +171,13 @@ def make_av(job: SumoJob | Any, model: LongitudinalModel) -> Follower:
     a baseline / user class; FollowerStopper runs at the job's command speed. ``job`` is any
     run record with the ``SumoJob`` fields used here (the merge's ``MergeJob`` too)."""
     v_l = job.network.speed_limit_mps
+    if job.av_controller == STACKELBERG and getattr(job, "adapt", False):
+        def build(belief: Belief) -> StackelbergController:
+            return StackelbergController.from_human(belief.human, job.svo, v_l, model=model,
+                                                    solver=job.solver)
+
+        return AdaptiveAVFollower(build, OnlineIRL(Belief(t_s=0.0, human=job.av_model), v_l,
+                                                   model=model))
     if job.av_controller == STACKELBERG:
         return AVFollower(StackelbergController.from_human(job.av_model, job.svo, v_l,
                                                            model=model, solver=job.solver))
@@ -312,6 +325,8 @@ def simulate(job: SumoJob) -> SimTrace:
         finally:
             sumo.close()
         out.ssm_xml = ssm_file.read_text() if job.ssm and ssm_file.exists() else None
+    out.beliefs = {vid: list(f.beliefs) for _, vid, f in avs
+                   if isinstance(f, AdaptiveAVFollower)}
     out.wall_s = time.perf_counter() - t_start
     out.sumo_s, out.controller_s = sumo_s, ctrl_s
     return out

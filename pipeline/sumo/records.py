@@ -72,6 +72,7 @@ class SumoRunResult:
     sweep_id: str | None = None
     trajectory: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     rrd_path: str | None = None
+    adaptation: dict[str, Any] | None = None
 
     def config(self) -> dict[str, Any]:
         """The ``runs.config`` JSON: what the run was and its per-run metrics."""
@@ -82,7 +83,7 @@ class SumoRunResult:
                 "human": self.human, "n_vehicles": self.n_vehicles, "steps": self.steps,
                 "warmup_s": self.warmup_s, "command_speed_mps": self.command_speed_mps,
                 "preview": self.preview, "engage_s": self.engage_s,
-                "jitter_m": self.jitter_m,
+                "jitter_m": self.jitter_m, "adaptation": self.adaptation,
                 "metrics": {k: _finite(v) for k, v in self.metrics.items()},
                 "solver": self.solver,
                 "timing_s": {"wall": self.wall_s, "sumo": self.sumo_s,
@@ -128,3 +129,19 @@ def with_recording(result: SumoRunResult, record_dir: str | None, data: Any) -> 
     path = write_recording(Path(record_dir) / name, result.run_id, built,
                            meta_markdown({**result.to_dict(), "solver": result.solver}))
     return replace(result, rrd_path=path)
+
+
+def adaptation_doc(beliefs: dict[str, list[Any]]) -> dict[str, Any] | None:
+    """``adaptation`` of an adaptive run: per AV, as ``evaluate``'s (DESIGN.md: the updates,
+    the final weights, tau_H and d_s) and the beliefs over time; None without beliefs."""
+    if not beliefs:
+        return None
+    by_av = {}
+    for vid, seq in beliefs.items():
+        last = seq[-1]
+        by_av[vid] = {"updates": len(seq) - 1, "final_weights": last.weights.as_dict(),
+                      "final_tau_h_s": last.tau_h_s, "final_ds_m": last.ds_m,
+                      "beliefs": [{"t_s": b.t_s, **b.weights.as_dict(), "tau_h_s": b.tau_h_s,
+                                   "ds_m": b.ds_m, "rms_mps2": _finite(b.rms_mps2)}
+                                  for b in seq]}
+    return {"by_av": by_av}

@@ -67,7 +67,13 @@ from .merge_network import MergeSettings, build_merge
 from .merge_runs import merge_jobs, merge_warmup_s, run_merge_job
 from .metrics import run_figures, vehicle_metrics, warmup_index
 from .network import RingNetwork, build_ring, require_sumo
-from .records import SumoRunResult, SumoSweepResult, solver_stats, with_recording
+from .records import (
+    SumoRunResult,
+    SumoSweepResult,
+    adaptation_doc,
+    solver_stats,
+    with_recording,
+)
 from .trajectory import ring_recording_data, ring_trajectory
 
 NETWORKS = ("ring", "merge")
@@ -143,7 +149,7 @@ def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunR
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(trace.decision_s, trace.fallbacks, job.solver),
         wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
-        trajectory=ring_trajectory(trace, job))
+        trajectory=ring_trajectory(trace, job), adaptation=adaptation_doc(trace.beliefs))
     return with_recording(result, job.record_dir, lambda: ring_recording_data(trace, job))
 
 
@@ -154,8 +160,8 @@ def _model_label(model: HumanModel) -> str:
 def sumo_jobs(ring: RingNetwork, human: HumanDriver, *, vehicles: int, shares: Sequence[float],
               controllers: Sequence[str], angles: Sequence[float], seeds: Sequence[int],
               steps: int, belief: HumanModel, solver: str, ssm: bool, preview: str = "speed",
-              engage_s: float = 0.0, jitter_m: float = 0.0, record_dir: str | None = None
-              ) -> list[tuple[SumoJob, float]]:
+              engage_s: float = 0.0, jitter_m: float = 0.0, record_dir: str | None = None,
+              adapt: bool = False) -> list[tuple[SumoJob, float]]:
     """The runs of the matrix (module docstring), with their shares."""
     gap = ring.length_m / vehicles - VEHICLE_LENGTH_M
     command = uniform_equilibrium_speed(human, gap, ring.speed_limit_mps)
@@ -172,7 +178,7 @@ def sumo_jobs(ring: RingNetwork, human: HumanDriver, *, vehicles: int, shares: S
                     av_controller=name, svo=angle, av_model=belief,
                     command_speed_mps=command, seed=seed, steps=steps, solver=solver,
                     ssm=ssm, preview=preview, engage_s=engage_s,
-                    jitter_m=jitter_m, record_dir=record_dir), share))
+                    jitter_m=jitter_m, record_dir=record_dir, adapt=adapt), share))
     return out
 
 
@@ -203,8 +209,9 @@ def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *
     if network not in NETWORKS:
         raise InputError(f"--network: unknown network {network!r}: use ring or merge "
                          "(FILE.sumocfg is planned)")
-    if adapt:
-        raise NotYetError("--adapt is not built yet for SUMO runs")
+    if adapt and network != "ring":
+        raise NotYetError(f"--adapt is built for the ring only, not yet for --network "
+                          f"{network} (there the vehicle behind an AV changes)")
     if engine not in ("local", "ray"):
         raise InputError(f"--engine must be local or ray, got {engine!r}")
     if vehicles < 2:
@@ -243,7 +250,9 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     or the cluster at ``ray_address``; a job carries its network's XML, so it runs on any
     node with socialav[sumo]); ``record_dir``: a Rerun recording of each run there
     (``sumo.recording``; None: none), removed again when the sweep fails or is interrupted.
-    ``adapt`` and a user's ``.sumocfg`` are not built yet (NotYetError).
+    ``adapt``: each Stackelberg AV learns the human behind it online, from ``av_model`` as
+    its prior (``evaluate --adapt``'s estimator; the ring only). A user's ``.sumocfg`` is not
+    built yet (NotYetError).
     InputError for bad options; nothing is stored then."""
     db = Path(db)
     _check(network, vehicles, steps, workers, solver, adapt=adapt, engine=engine,
@@ -292,7 +301,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                                   controllers=controllers, angles=angles, seeds=seed_list,
                                   steps=steps, belief=belief, solver=solver, ssm=ssm,
                                   preview=preview, engage_s=engage_s, jitter_m=jitter_m,
-                                  record_dir=rec))
+                                  record_dir=rec, adapt=adapt))
             options.update(vehicles=vehicles, ring_length_m=ring_length_m,
                            ring_length_built_m=ring.length_m, jitter_m=jitter_m)
             what = f"ring {ring.length_m:.2f} m, {vehicles} vehicles"

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from socialav.pipeline.cli import app
-from socialav.pipeline.errors import InputError
+from socialav.pipeline.errors import InputError, NotYetError
 from socialav.pipeline.store import Store
 from socialav.pipeline.sumo.control import LeaderPreview
 from socialav.pipeline.sumo.humans import parse_human, uniform_equilibrium_speed
@@ -171,3 +171,28 @@ def test_ray_engine_runs_what_the_local_pool_runs(tmp_path: Path) -> None:
         assert a.metrics == b.metrics and a.av_ids == b.av_ids
     with Store(tmp_path / "ray.duckdb", read_only=True) as store:
         assert store.query("SELECT engine FROM sweeps")["engine"].tolist() == ["ray"]
+
+
+@needs_sumo
+def test_adaptive_av_learns_the_sumo_human_behind_it(tmp_path: Path) -> None:
+    """--adapt on the ring: the Stackelberg AV's belief about the IDM human behind it moves
+    off its prior (the default human) over the run, and every update is stored."""
+    db = tmp_path / "a.duckdb"
+    result = run_sumo_sweep(db, av_share="1/8", av_controller="stackelberg", svo="pi/4",
+                            adapt=True, workers=1, ssm=False, vehicles=8, ring_length_m=90.0,
+                            steps=400)
+    (run,) = result.runs
+    assert run.adaptation is not None
+    (av,) = run.av_ids
+    doc = run.adaptation["by_av"][av]
+    assert doc["updates"] >= 3 and len(doc["beliefs"]) == doc["updates"] + 1
+    times = [b["t_s"] for b in doc["beliefs"]]
+    assert times[0] == 0.0 and times == sorted(times) and times[-1] <= 40.0
+    prior, last = doc["beliefs"][0], doc["beliefs"][-1]
+    assert last != prior                                   # it learned something
+    assert run.metrics["collisions"] == 0
+    with Store(db, read_only=True) as store:
+        stored = store.query("SELECT adaptation FROM runs")["adaptation"].iloc[0]
+    assert json.loads(stored)["by_av"][av]["updates"] == doc["updates"]
+    with pytest.raises(NotYetError, match="ring only"):
+        run_sumo_sweep(tmp_path / "m.duckdb", network="merge", adapt=True, steps=100)
