@@ -87,16 +87,24 @@ def merge_vehicle_metrics(trace: MergeTrace, k0: int) -> dict[str, VehicleMetric
     return out
 
 
-def merge_figures(trace: MergeTrace, net: MergeNetwork, steps: int, k0: int,
-                  vehicles: dict[str, VehicleMetrics]) -> dict[str, Any]:
-    """The per-run figures (module docstring)."""
+def merge_figures(trace: MergeTrace, x_det: float | None, steps: int, k0: int,
+                  vehicles: dict[str, VehicleMetrics], avs: set[str] | None = None
+                  ) -> dict[str, Any]:
+    """The per-run figures (module docstring); ``avs`` the AVs' ids (default: the ids
+    ``av...``); ``x_det`` the detector's position along the
+    road, None on a user's network (throughput: the vehicles that finished their route, and
+    no SUMO loop)."""
     arrays = [s.arrays(k0) for s in trace.series.values()]
     v = np.concatenate([a["speed_mps"] for a in arrays]) if arrays else np.zeros(0)
-    x_det = net.detector_position_m
-    passed = sum(1 for a in arrays if a["position_m"].size >= 2
-                 and a["position_m"][0] < x_det <= a["position_m"][-1])
     duration_s = (steps - k0) * DT_S
     per_h = 3600.0 / duration_s if duration_s > 0 else math.nan
+    if x_det is None:
+        passed = sum(1 for k in trace.arrived.values() if k >= k0)
+        loop: float | None = None
+    else:
+        passed = sum(1 for a in arrays if a["position_m"].size >= 2
+                     and a["position_m"][0] < x_det <= a["position_m"][-1])
+        loop = sum(1 for k in trace.detected.values() if k >= k0) * per_h
     ttcs = [m.min_ttc_s for m in vehicles.values() if m.min_ttc_s is not None]
     distance = sum(m.distance_m for m in vehicles.values())
     fuel_ml = sum(m.fuel_ml for m in vehicles.values())
@@ -104,13 +112,14 @@ def merge_figures(trace: MergeTrace, net: MergeNetwork, steps: int, k0: int,
                         / GASOLINE_DENSITY_G_PER_L)
     all_distance = float(sum(a["odometer_m"][-1] - a["odometer_m"][0] for a in arrays
                              if a["odometer_m"].size))
-    n_av = sum(1 for vid in trace.series if vid.startswith("av"))
+    n_av = sum(1 for vid in trace.series if vid in avs) if avs is not None else sum(
+        1 for vid in trace.series if vid.startswith("av"))
     gaps = np.concatenate([a["gap_m"] for a in arrays]) if arrays else np.zeros(0)
     return {
         "mean_speed_mps": float(np.mean(v)) if v.size else None,
         "speed_std_mps": float(np.std(v)) if v.size else None,
         "throughput_veh_h": passed * per_h,
-        "sumo_throughput_veh_h": sum(1 for k in trace.detected.values() if k >= k0) * per_h,
+        "sumo_throughput_veh_h": loop,
         "min_ttc_s": min(ttcs) if ttcs else None,
         "fuel_l_per_100km": fuel_ml / 1000.0 * 1e5 / distance if distance >= 1.0 else None,
         "collisions": trace.collisions, "av_collisions": trace.av_collisions,
@@ -139,7 +148,7 @@ def run_merge_job(job: MergeJob, warmup_s: float, share: float) -> SumoRunResult
         warmup_s=warmup_s, command_speed_mps=job.command_speed_mps,
         av_model=f"fit:{job.av_model.fit_id}" if job.av_model.fit_id else "default",
         fit_id=job.av_model.fit_id, preview=job.preview, engage_s=job.engage_s, jitter_m=0.0,
-        metrics=merge_figures(trace, job.network, job.steps, k0, vehicles),
+        metrics=merge_figures(trace, job.network.detector_position_m, job.steps, k0, vehicles),
         vehicles=vehicles,
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(np.asarray(trace.decision_s), trace.fallbacks, job.solver),

@@ -37,20 +37,23 @@ FREE_ROAD_GAP_M = 250.0
 class OpenRoad:
     """How the core sees a network: a vehicle's road position [m] (``position(vehicle module,
     id)``), which ids are AVs, the induction loop whose vehicles count as passing (None:
-    none), and a hook given the ids SUMO inserted at each step (a user network decides there
-    which are AVs)."""
+    none), a hook given the ids SUMO inserted at each step (a user network decides there
+    which are AVs), and whether each vehicle's SUMO x, y and heading are kept (a recording
+    of a user's network draws them)."""
 
     position: Callable[[Any, str], float]
     is_av: Callable[[str], bool]
     detector: str | None = None
     on_departed: Callable[[Any, list[str]], None] | None = None
+    xy: bool = False
 
 
 @dataclass
 class VehicleSeries:
     """One vehicle's samples while it was in the network: step index, position along the main
     line [m], speed [m/s], SUMO's acceleration [m/s^2], bumper gap [m] (NaN without a leader),
-    the leader's speed [m/s] (NaN without one), fuel rate [mg/s], odometer [m]."""
+    the leader's speed [m/s] (NaN without one), fuel rate [mg/s], odometer [m]; where the
+    road asks for them (``OpenRoad.xy``), SUMO's x, y [m] and heading [degrees]."""
 
     k: list[int] = field(default_factory=list)
     position_m: list[float] = field(default_factory=list)
@@ -60,6 +63,8 @@ class VehicleSeries:
     lead_speed_mps: list[float] = field(default_factory=list)
     fuel_mg_s: list[float] = field(default_factory=list)
     odometer_m: list[float] = field(default_factory=list)
+    xy_m: list[tuple[float, float]] = field(default_factory=list)
+    heading_deg: list[float] = field(default_factory=list)
 
     def arrays(self, k0: int = 0) -> dict[str, np.ndarray]:
         """Every series as an array, over the samples at step ``k0`` or later."""
@@ -122,6 +127,9 @@ def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str]
         s.lead_speed_mps.append(now[lead[0]][0] if lead and lead[0] in now else math.nan)
         s.fuel_mg_s.append(veh.getFuelConsumption(vid))
         s.odometer_m.append(veh.getDistance(vid))
+        if road.xy:
+            s.xy_m.append(veh.getPosition(vid))
+            s.heading_deg.append(veh.getAngle(vid))
     return now
 
 

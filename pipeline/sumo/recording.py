@@ -52,7 +52,8 @@ class RecordingData:
     vehicle id, road position [m] and speed [m/s]; the AVs' plans as {(vehicle, k): planned
     speeds v[0..N]}; the AVs' slowest decision time [s] by step; the road (``ring`` with its
     built length, or ``merge`` with the main-line position of its merge node and its main
-    line's length [m]) and the speed limit."""
+    line's length [m]) and the speed limit; of a user's network (``user``), SUMO's x, y [m]
+    and heading [degrees, 0 north, clockwise] of every sample and the lanes' shapes."""
 
     k: np.ndarray
     vehicle: np.ndarray
@@ -64,12 +65,17 @@ class RecordingData:
     length_m: float
     speed_limit_mps: float
     total_m: float = 0.0
+    xy_m: np.ndarray | None = None
+    heading_deg: np.ndarray | None = None
+    lanes: tuple[np.ndarray, ...] = ()
 
 
 def road_xy(data: RecordingData, position_m: np.ndarray) -> np.ndarray:
     """(n, 2) road coordinates of positions (module docstring); y points down in Rerun's 2-D
     view, so the ramp is drawn at -y to come from below."""
     p = np.asarray(position_m, dtype=float)
+    if data.network == "user":
+        raise ValueError("a user network's positions are SUMO's x, y (RecordingData.xy_m)")
     if data.network == "ring":
         r = data.length_m / (2.0 * math.pi)
         theta = -math.pi / 2 + 2.0 * math.pi * p / data.length_m
@@ -82,6 +88,8 @@ def road_xy(data: RecordingData, position_m: np.ndarray) -> np.ndarray:
 
 
 def _lane(data: RecordingData) -> list[np.ndarray]:
+    if data.network == "user":
+        return [np.column_stack([lane[:, 0], -lane[:, 1]]) for lane in data.lanes]
     if data.network == "ring":
         s = np.linspace(0.0, data.length_m, 181)
         return [road_xy(data, s)]
@@ -112,7 +120,10 @@ def log_sumo_run(rec: rr.RecordingStream, data: RecordingData, meta_md: str) -> 
     t = steps * DT_S
     index = np.searchsorted(steps, k)
     lengths = np.bincount(index, minlength=steps.size)
-    xy = road_xy(data, pos)
+    if data.xy_m is not None:          # SUMO's x, y; Rerun's 2-D y points down
+        xy = np.column_stack([data.xy_m[order, 0], -data.xy_m[order, 1]])
+    else:
+        xy = road_xy(data, pos)
     rec.log("meta", rr.TextDocument(meta_md, media_type="text/markdown"), static=True)
     rec.log("road/lane", rr.LineStrips2D(_lane(data), colors=[(110, 110, 110)],
                                          radii=LANE_RADIUS_UI,
@@ -128,7 +139,8 @@ def log_sumo_run(rec: rr.RecordingStream, data: RecordingData, meta_md: str) -> 
         av_steps, av_counts = np.unique(k[is_av], return_counts=True)
         _send_points(rec, "road/avs", av_steps * DT_S, xy[is_av], av_counts)
     if data.plans:
-        _log_plans(rec, data, k, vid, pos)
+        heading = None if data.heading_deg is None else data.heading_deg[order]
+        _log_plans(rec, data, k, vid, pos, xy, heading)
     mean_v = np.bincount(index, weights=v, minlength=steps.size) / np.maximum(lengths, 1)
     rec.send_columns("traffic/mean_speed_mps", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
                      columns=rr.Scalars.columns(scalars=mean_v))
@@ -143,14 +155,20 @@ def log_sumo_run(rec: rr.RecordingStream, data: RecordingData, meta_md: str) -> 
 
 
 def _log_plans(rec: rr.RecordingStream, data: RecordingData, k: np.ndarray, vid: np.ndarray,
-               pos: np.ndarray) -> None:
-    where = {(str(v), int(s)): float(p) for v, s, p in zip(vid, k, pos, strict=True)}
+               pos: np.ndarray, xy: np.ndarray, heading: np.ndarray | None) -> None:
+    where = {(str(v), int(s)): i for i, (v, s) in enumerate(zip(vid, k, strict=True))}
     by_step: dict[int, list[np.ndarray]] = {}
     for (v, s), speeds in sorted(data.plans.items(), key=lambda item: item[0][1]):
         if (v, s) not in where:
             continue
-        ahead = where[(v, s)] + np.concatenate([[0.0], np.cumsum(speeds[:-1]) * DT_S])
-        by_step.setdefault(s, []).append(road_xy(data, ahead))
+        i = where[(v, s)]
+        along = np.concatenate([[0.0], np.cumsum(speeds[:-1]) * DT_S])
+        if heading is None:
+            strip = road_xy(data, pos[i] + along)
+        else:                               # along the heading (0 north, clockwise)
+            a = math.radians(float(heading[i]))
+            strip = xy[i] + along[:, None] * np.array([math.sin(a), -math.cos(a)])
+        by_step.setdefault(s, []).append(strip)
     if not by_step:
         return
     steps = np.array(sorted(by_step))

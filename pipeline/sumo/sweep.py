@@ -31,7 +31,6 @@ from __future__ import annotations
 import math
 import multiprocessing
 import os
-import re
 import sys
 import tempfile
 import uuid
@@ -43,7 +42,6 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from threadpoolctl import threadpool_limits
 
 from socialav import __version__
@@ -62,6 +60,7 @@ from ..store import Store, SweepRow
 from ..store.sumo_runs import insert_sumo_runs
 from .control import DT_S, PREVIEWS, STACKELBERG, SumoJob, simulate
 from .humans import VEHICLE_LENGTH_M, HumanDriver, parse_human, uniform_equilibrium_speed
+from .matrix import av_slots, n_avs, parse_seed_list, parse_share_list
 from .merge_control import MergeJob
 from .merge_network import MergeSettings, build_merge
 from .merge_runs import merge_jobs, merge_warmup_s, run_merge_job
@@ -75,49 +74,15 @@ from .records import (
     with_recording,
 )
 from .trajectory import ring_recording_data, ring_trajectory
+from .user_network import UserJob, read_user_config
+from .user_runs import run_user_job, user_jobs
 
 NETWORKS = ("ring", "merge")
 RING_SPEED_LIMIT_MPS = 30.0
 DEFAULT_WARMUP_S = 300.0
 DEFAULT_JITTER_M = 1.0
 HUMANS_ONLY = "none"   # the av_controller of a run without AVs
-
-
-def parse_share_list(text: str | Sequence[float]) -> list[float]:
-    """``--av-share``: numbers or fractions (``1/22``) in [0, 1], comma-separated, each once."""
-    items: list[float] = []
-    raw = [s.strip() for s in text.split(",")] if isinstance(text, str) else list(text)
-    for item in raw:
-        try:
-            if isinstance(item, str):
-                m = re.fullmatch(r"(\d+(?:\.\d*)?)/(\d+(?:\.\d*)?)", item)
-                value = float(m.group(1)) / float(m.group(2)) if m else float(item)
-            else:
-                value = float(item)
-        except (ValueError, ZeroDivisionError):
-            raise InputError(f"--av-share: cannot read {item!r} as a share in [0, 1]") from None
-        if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-            raise InputError(f"--av-share: {item!r} is outside [0, 1]")
-        if any(abs(value - o) < 1e-12 for o in items):
-            raise InputError(f"--av-share: {item!r} is given twice")
-        items.append(value)
-    if not items:
-        raise InputError("--av-share: no share given")
-    return items
-
-
-def n_avs(share: float, n_vehicles: int) -> int:
-    """round(share N), halves up."""
-    return int(math.floor(share * n_vehicles + 0.5 + 1e-9))
-
-
-def av_slots(n_av: int, n_vehicles: int, seed: int) -> tuple[int, ...]:
-    """The AVs' ring slots: evenly spaced from an offset drawn from ``seed``."""
-    if n_av == 0:
-        return ()
-    offset = int(np.random.default_rng(seed).integers(n_vehicles))
-    return tuple(sorted({(offset + (j * n_vehicles) // n_av) % n_vehicles
-                         for j in range(n_av)}))
+USER_HUMANS: dict[str, object] = {"name": "sumocfg", "spec": "sumocfg", "attributes": {}}
 
 
 def default_warmup_s(steps: int) -> float:
@@ -125,11 +90,14 @@ def default_warmup_s(steps: int) -> float:
     return min(DEFAULT_WARMUP_S, 0.5 * steps * DT_S)
 
 
-def run_job(job_and_warmup: tuple[SumoJob | MergeJob, float, float]) -> SumoRunResult:
+def run_job(job_and_warmup: tuple[SumoJob | MergeJob | UserJob, float, float]
+            ) -> SumoRunResult:
     """A pool worker's task: simulate one job and reduce it to its figures."""
     job, warmup_s, share = job_and_warmup
     if isinstance(job, MergeJob):
         return run_merge_job(job, warmup_s, share)
+    if isinstance(job, UserJob):
+        return run_user_job(job, warmup_s, share, USER_HUMANS)
     trace = simulate(job)
     k0 = warmup_index(trace.t_s, warmup_s)
     vehicles = vehicle_metrics(trace, job, k0)
@@ -182,33 +150,13 @@ def sumo_jobs(ring: RingNetwork, human: HumanDriver, *, vehicles: int, shares: S
     return out
 
 
-def parse_seed_list(text: str | Sequence[int]) -> list[int]:
-    """``--seeds``: integers >= 0, comma-separated, each once."""
-    raw = [s.strip() for s in text.split(",")] if isinstance(text, str) else list(text)
-    out: list[int] = []
-    for item in raw:
-        try:
-            seed = int(item)
-        except (TypeError, ValueError):
-            raise InputError(f"--seeds: {item!r} is not an integer") from None
-        if seed < 0 or seed >= 2**31 or seed in out:
-            raise InputError(f"--seeds: {item!r} must be in [0, 2^31) and given once")
-        out.append(seed)
-    if not out:
-        raise InputError("--seeds: no seed given")
-    return out
-
-
 def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *,
            adapt: bool, engine: str, record_dir: Path | None) -> None:
     if network.endswith(".sumocfg"):
-        if not Path(network).is_file():
-            raise InputError("--network: no such .sumocfg file", network)
-        raise NotYetError("--network FILE.sumocfg: a user's own network is not built yet "
-                          "(use --network ring or merge)")
-    if network not in NETWORKS:
-        raise InputError(f"--network: unknown network {network!r}: use ring or merge "
-                         "(FILE.sumocfg is planned)")
+        read_user_config(network)
+    elif network not in NETWORKS:
+        raise InputError(f"--network: unknown network {network!r}: use ring, merge or a "
+                         "FILE.sumocfg")
     if adapt and network != "ring":
         raise NotYetError(f"--adapt is built for the ring only, not yet for --network "
                           f"{network} (there the vehicle behind an AV changes)")
@@ -251,8 +199,9 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     node with socialav[sumo]); ``record_dir``: a Rerun recording of each run there
     (``sumo.recording``; None: none), removed again when the sweep fails or is interrupted.
     ``adapt``: each Stackelberg AV learns the human behind it online, from ``av_model`` as
-    its prior (``evaluate --adapt``'s estimator; the ring only). A user's ``.sumocfg`` is not
-    built yet (NotYetError).
+    its prior (``evaluate --adapt``'s estimator; the ring only). ``network``: ``ring``,
+    ``merge`` or a user's ``FILE.sumocfg`` (``user_network``: their vehicles are the humans;
+    ``human`` only sets FollowerStopper's command speed there).
     InputError for bad options; nothing is stored then."""
     db = Path(db)
     _check(network, vehicles, steps, workers, solver, adapt=adapt, engine=engine,
@@ -293,9 +242,17 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
         "engage_s": engage_s, "solver": solver, "workers": n_workers,
         "scenarios": [f"sumo:{network}"], "engine": engine}
     rec = None if record_dir is None else str(Path(record_dir).resolve())
-    with tempfile.TemporaryDirectory(prefix=f"socialav-{network}-") as tmp:
-        jobs: list[tuple[SumoJob | MergeJob, float]]
-        if network == "ring":
+    with tempfile.TemporaryDirectory(prefix="socialav-sumo-") as tmp:
+        jobs: list[tuple[SumoJob | MergeJob | UserJob, float]]
+        if network.endswith(".sumocfg"):
+            user = read_user_config(network)
+            jobs = list(user_jobs(user, driver, shares=shares, controllers=controllers,
+                                  angles=angles, seeds=seed_list, steps=steps, belief=belief,
+                                  solver=solver, ssm=ssm, preview=preview, engage_s=engage_s,
+                                  record_dir=rec))
+            options.update(sumocfg=user.info(), scenarios=[f"sumo:{user.config_file.name}"])
+            what = f"{user.config_file.name}, speed limit {user.speed_limit_mps:g} m/s"
+        elif network == "ring":
             ring = build_ring(Path(tmp), ring_length_m, RING_SPEED_LIMIT_MPS)
             jobs = list(sumo_jobs(ring, driver, vehicles=vehicles, shares=shares,
                                   controllers=controllers, angles=angles, seeds=seed_list,
@@ -336,7 +293,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
                            stored=store, options=options)
 
 
-def _run_all(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, workers: int,
+def _run_all(jobs: list[tuple[SumoJob | MergeJob | UserJob, float]], warmup_s: float, workers: int,
              progress: Progress) -> list[SumoRunResult]:
     """Every job in a pool of worker processes (even with one worker: libsumo stays out of
     the caller), in the jobs' order."""
@@ -352,13 +309,13 @@ def _run_all(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, work
     return [r for r in out if r is not None]
 
 
-def run_job_ray(task: tuple[SumoJob | MergeJob, float, float]) -> SumoRunResult:
+def run_job_ray(task: tuple[SumoJob | MergeJob | UserJob, float, float]) -> SumoRunResult:
     """A Ray task: one BLAS thread, as a pool worker keeps, then ``run_job``."""
     threadpool_limits(1)
     return run_job(task)
 
 
-def _run_ray(jobs: list[tuple[SumoJob | MergeJob, float]], warmup_s: float, workers: int,
+def _run_ray(jobs: list[tuple[SumoJob | MergeJob | UserJob, float]], warmup_s: float, workers: int,
              address: str | None, progress: Progress) -> list[SumoRunResult]:
     """Every job as a Ray task (``engine.ray_tasks.ray_batches``), in the jobs' order."""
     tasks = [(job, warmup_s, share) for job, share in jobs]

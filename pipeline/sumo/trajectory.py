@@ -18,6 +18,7 @@ from .control import SimTrace, SumoJob
 if TYPE_CHECKING:
     from .merge_control import MergeJob, MergeTrace
     from .recording import RecordingData
+    from .user_network import UserJob
 
 TRAJECTORY_EVERY = 10   # steps of 0.1 s: one sample a second
 COLUMNS = ("k", "position_m", "speed_mps", "gap_m", "accel_mps2")
@@ -79,3 +80,36 @@ def merge_recording_data(trace: MergeTrace, job: MergeJob) -> RecordingData:
         speed_mps=np.concatenate([a["speed_mps"] for _, a in parts]) if parts else np.zeros(0),
         plans=trace.plans, step_s=trace.slowest_step_s, network="merge",
         length_m=net.highway_built_m, speed_limit_mps=net.speed_limit_mps, total_m=net.length_m)
+
+
+def user_recording_data(trace: MergeTrace, job: UserJob, avs: set[str]) -> RecordingData:
+    """A run on a user's network at every step, for its recording: SUMO's x, y and heading,
+    the network's lanes from its ``.net.xml``; AVs are renamed ``av:<id>`` for the rings."""
+    import xml.etree.ElementTree as ET
+
+    from .recording import RecordingData
+
+    parts = [(vid, s) for vid, s in trace.series.items() if s.xy_m]
+    lanes = []
+    for lane in ET.parse(job.network.net_file).getroot().iter("lane"):
+        shape = lane.get("shape")
+        if shape and not (lane.get("id") or "").startswith(":"):
+            lanes.append(np.array([[float(c) for c in pt.split(",")[:2]]
+                                   for pt in shape.split()]))
+    name = {vid: (f"av:{vid}" if vid in avs else vid) for vid, _ in parts}
+
+    def cat(values: list[np.ndarray], empty: np.ndarray) -> np.ndarray:
+        return np.concatenate(values) if values else empty
+
+    return RecordingData(
+        k=cat([np.asarray(s.k, dtype=int) for _, s in parts], np.zeros(0, int)),
+        vehicle=cat([np.full(len(s.k), name[vid], dtype=object) for vid, s in parts],
+                    np.zeros(0, dtype=object)),
+        position_m=cat([np.asarray(s.odometer_m) for _, s in parts], np.zeros(0)),
+        speed_mps=cat([np.asarray(s.speed_mps) for _, s in parts], np.zeros(0)),
+        plans={(name[v], k): p for (v, k), p in trace.plans.items() if v in name},
+        step_s=trace.slowest_step_s, network="user", length_m=0.0,
+        speed_limit_mps=job.network.speed_limit_mps,
+        xy_m=cat([np.asarray(s.xy_m, dtype=float) for _, s in parts], np.zeros((0, 2))),
+        heading_deg=cat([np.asarray(s.heading_deg) for _, s in parts], np.zeros(0)),
+        lanes=tuple(lanes))
