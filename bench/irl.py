@@ -3,12 +3,15 @@
 Prints one table: variant x (spacing RMSE, speed RMSE, NRMSE, ratio to the IDM, share of
 events where the human is better, replay collisions, fit time), on the 20 shared test pairs
 (fit and IDM calibrated on the 100 training pairs) and by K-fold cross-validation over all 120
-(``--cv``; variants in ``--cv-variants``). Then the timings of the targets (pure fit on 100
-pairs, trajectory stage, ``validate`` on 20 pairs), and recovery from closed-loop
-``HumanPlanner`` demonstrations (``--recovery``).
+(``--cv``; variants in ``--cv-variants``; folds by driver, which on the shared pairs, one event
+per driver, are the event folds). Then the per-driver study on all 120 pairs (each driver fitted
+on its event's first half, scored on the second: ``irl.per_driver_report``; ``--per-driver-steps``
+and ``--per-driver-evals`` cap its fits, ``--no-per-driver`` skips it), the timings of the
+targets (pure fit on 100 pairs, trajectory stage, ``validate`` on 20 pairs), and recovery from
+closed-loop ``HumanPlanner`` demonstrations (``--recovery``).
 
 Run: ``.venv/bin/python bench/irl.py [--cv 5] [--cv-variants default,issue5] [--workers 2]
-[--refine-evals 40] [--recovery]``. The pairs are read from
+[--refine-evals 40] [--per-driver-steps 300] [--recovery]``. The pairs are read from
 ``<project root>/../shared/data/ngsim/i80-pairs`` into a fresh DuckDB in a temp dir.
 """
 
@@ -25,12 +28,14 @@ from socialav.controllers.params import HumanWeights
 from socialav.irl.demos import EventSamples
 from socialav.irl.human_model import HumanFitOptions, cross_validate, fit_human, validate_human
 from socialav.irl.one_step_fit import OneStepFitOptions
+from socialav.irl.per_driver import PerDriverOptions
+from socialav.irl.per_driver_report import PerDriverReport, per_driver_study
 from socialav.irl.refine import RefineOptions
 from socialav.irl.synthetic import closed_loop_demonstrations
 from socialav.irl.trajectory_fit import TrajectoryFitOptions
 from socialav.irl.validate import ReplayOptions, ValidationReport, calibrate_idm
 from socialav.pipeline.engine import LocalEngine
-from socialav.pipeline.fits import fit_irl
+from socialav.pipeline.fits import fit_irl, load_chosen_events
 from socialav.pipeline.ingest import ingest
 from socialav.pipeline.store import Store
 from socialav.pipeline.validation import validate_fit
@@ -121,6 +126,8 @@ def real_data(args: argparse.Namespace) -> None:
             frame = store.list_events()
             events = store.load_events([int(e) for e in frame["event_id"]])
             split = dict(zip(frame["event_id"].astype(int), frame["split"], strict=True))
+        stored = load_chosen_events(db)
+        drivers = dict(zip(stored.event_ids, stored.drivers, strict=True))
         if args.smoke:  # a quick check of the bench itself: a few short events
             events = [replace(e, **{k: getattr(e, k)[:300] for k in (
                 "t_s", "gap_m", "speed_mps", "accel_mps2", "lead_speed_mps",
@@ -169,7 +176,8 @@ def real_data(args: argparse.Namespace) -> None:
         for key in [v for v in args.cv_variants.split(",") if v] if args.cv else []:
             label, opts = table[key]
             t0 = time.perf_counter()
-            cv = cross_validate(events, args.cv, opts, executor=executor)
+            cv = cross_validate(events, args.cv, opts, executor=executor,
+                                drivers=[drivers[e.event_id] for e in events])
             d = cv.as_dict()
             p = d["pooled"]
             if not any(line.startswith("calibrated IDM") and "cv" in line for line in lines):
@@ -180,7 +188,8 @@ def real_data(args: argparse.Namespace) -> None:
                              f"{d['ratio_mean']:.2f}+-{d['ratio_std']:.2f}",
                              p["share_events_irl_better"], d["n_collisions"],
                              float(np.mean(cv.fit_times_s))))
-            print(f"  cv {key}: {time.perf_counter() - t0:.0f} s, fold ratios "
+            print(f"  cv {key} (folds by {cv.fold_by}, {cv.n_drivers} drivers): "
+                  f"{time.perf_counter() - t0:.0f} s, fold ratios "
                   + ", ".join(f"{r:.3f}" for r in cv.ratios) + f"; pooled ratio "
                   f"{p['ratio_pooled']:.3f}", flush=True)
         print("\n" + "\n".join(lines))
@@ -188,7 +197,48 @@ def real_data(args: argparse.Namespace) -> None:
               "+- sd over folds; better: share of events with the lower spacing RMSE; coll: "
               "replays whose gap reached 0; fit s: human fit time, CV: mean per fold; "
               "NRMSE not pooled over folds)")
+        if not args.no_per_driver:
+            per_driver(events, [drivers[e.event_id] for e in events], args, executor)
         timings(db, args)
+
+
+PER_DRIVER_LABELS = {"pooled": "pooled human", "alone": "per-driver human",
+                     "map": "per-driver human, MAP prior", "idm": "per-driver IDM",
+                     "pooled_idm": "pooled IDM"}
+
+
+def per_driver_table(report: PerDriverReport) -> str:
+    d = report.as_dict()
+    lines = [f"{'model':<30}{'spc m':>8}{'spd m/s':>9}{'/like':>8}{'median':>8}{'better':>8}"
+             f"{'coll':>6}{'/pIDM':>7}  like"]
+    for name, m in d["models"].items():
+        like = "against" in m
+        lines.append(f"{PER_DRIVER_LABELS[name]:<30}{m['spacing_rmse_m']:>8.3f}"
+                     f"{m['speed_rmse_mps']:>9.3f}"
+                     + (f"{m['ratio_spacing_rmse']:>8.3f}{m['median_event_ratio']:>8.3f}"
+                        f"{m['share_events_better']:>8.0%}" if like else " " * 24)
+                     + f"{m['n_collisions']:>6d}{m['ratio_to_pooled_idm']:>7.3f}  "
+                     + (PER_DRIVER_LABELS[m["against"]] if like else ""))
+    return "\n".join(lines)
+
+
+def per_driver(events: list[EventSamples], drivers: list[str], args: argparse.Namespace,
+               executor: LocalEngine | None) -> None:
+    """Each driver fitted on its event's first half, scored on the second (issue 28)."""
+    options = PerDriverOptions(fit_steps=args.per_driver_steps, max_nfev=args.per_driver_evals)
+    t0 = time.perf_counter()
+    report = per_driver_study(events, drivers, HumanFitOptions(), options, executor=executor)
+    d = report.as_dict()
+    print(f"\nper-driver study: {d['n_events']} events ({d['n_drivers']} drivers), fitted on "
+          f"each first half (at most {options.fit_steps} steps, {options.max_nfev} evaluations"
+          f"), scored on each second half; pooled max-ent fit and IDM on all first halves "
+          f"({d['pooled_fit_time_s']:.0f} s), drivers {d['drivers_time_s']:.0f} s on "
+          f"{args.workers} workers, total {time.perf_counter() - t0:.0f} s; sigma_e "
+          f"{d['sigma_e_m']:.3f} m")
+    print(per_driver_table(report))
+    print("(/like: pooled spacing RMSE ratio to the like model; median: of the per-event "
+          "ratios; better: share of events with the lower spacing RMSE than the like model; "
+          "/pIDM: spacing RMSE ratio to the pooled IDM)")
 
 
 def timings(db: Path, args: argparse.Namespace) -> None:
@@ -240,6 +290,9 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--refine-evals", type=int, default=RefineOptions().max_evaluations)
     parser.add_argument("--recovery", action="store_true")
+    parser.add_argument("--no-per-driver", action="store_true")
+    parser.add_argument("--per-driver-steps", type=int, default=PerDriverOptions().fit_steps)
+    parser.add_argument("--per-driver-evals", type=int, default=PerDriverOptions().max_nfev)
     parser.add_argument("--recovery-events", type=int, default=12)
     parser.add_argument("--skip-real", action="store_true")
     parser.add_argument("--smoke", action="store_true", help="a few short events only")
