@@ -12,6 +12,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..controllers.loop import Ahead, AVController, AVFollower, Decision
+from ..controllers.params import HumanModel
 from .online import BACKOFF_AFTER_FITS, BACKOFF_RMS_MPS2, Belief, OnlineIRL
 
 
@@ -37,6 +38,23 @@ class AdaptiveAVFollower(AVFollower):
         self._next_fit = self.first_fit
         self._interval = self.refit_every
         self._poor = 0              # consecutive poor fits
+
+    def restart(self, human: HumanModel) -> None:
+        """A different human is now behind (a traffic simulation knows when: a vehicle merged
+        in between): forget every observation and plan from ``human`` again, the estimator's
+        settings kept, the first refit ``first_fit_s`` later; the new prior joins ``beliefs``
+        at this follower's own time (its steps so far)."""
+        prior = Belief(t_s=self._k * self.model.dt_s, human=human)
+        e = self.estimator
+        self.estimator = OnlineIRL(
+            prior, e.speed_limit_mps, model=e.model, window_s=e.window_s, method=e.method,
+            samples=e.samples, max_iterations=e.max_iterations, noise_mps2=e.noise_mps2,
+            prior_sigma=e.prior_sigma, stride=e.stride, smoothing=e.smoothing)
+        self.beliefs.append(prior)
+        self.controller = self.make_controller(prior)
+        self._next_fit = self._k + self.first_fit
+        self._interval = self.refit_every
+        self._poor = 0
 
     def decide(self, state: np.ndarray, ahead: Ahead, behind: np.ndarray | None) -> Decision:
         if behind is not None:

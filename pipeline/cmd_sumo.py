@@ -82,7 +82,7 @@ def register(app: typer.Typer) -> None:
             "default | fit:FIT_ID | weights:... (as evaluate).")] = None,
         adapt: Annotated[bool, typer.Option(
             "--adapt", help="Each Stackelberg AV learns the human behind it online, from "
-            "--av-model as its prior (the ring only).")]
+            "--av-model as its prior.")]
         = False,
         human: Annotated[str, typer.Option(
             help="SUMO's humans: idm | krauss | eidm, optionally NAME:key=value,... with SUMO "

@@ -56,6 +56,7 @@ class MergeJob:
     preview: str = "speed"
     engage_s: float = 0.0
     record_dir: str | None = None
+    adapt: bool = False
 
     def vehicles(self) -> list[tuple[str, str, float]]:
         """(id, route, departure [s]) of every vehicle of the run, in departure order

@@ -38,7 +38,7 @@ from .humans import HumanDriver, critical_speed
 from .merge_control import MergeJob, MergeTrace, simulate_merge
 from .merge_network import MergeNetwork
 from .metrics import GASOLINE_DENSITY_G_PER_L, series_metrics, ssm_figures
-from .records import SumoRunResult, solver_stats, with_recording
+from .records import SumoRunResult, adaptation_doc, solver_stats, with_recording
 from .trajectory import merge_recording_data, merge_trajectory
 
 MERGE_WARMUP_S = 60.0
@@ -54,7 +54,7 @@ def merge_warmup_s(steps: int) -> float:
 def merge_jobs(net: MergeNetwork, human: HumanDriver, *, shares: Sequence[float],
                controllers: Sequence[str], angles: Sequence[float], seeds: Sequence[int],
                steps: int, belief: HumanModel, solver: str, ssm: bool, preview: str = "speed",
-               engage_s: float = 0.0, record_dir: str | None = None
+               engage_s: float = 0.0, record_dir: str | None = None, adapt: bool = False
                ) -> list[tuple[MergeJob, float]]:
     """The runs of the matrix (as the ring's, ``sweep``): share 0 once per seed without AVs;
     every other share, the Stackelberg AV at every angle and each other controller once."""
@@ -69,8 +69,8 @@ def merge_jobs(net: MergeNetwork, human: HumanDriver, *, shares: Sequence[float]
                     run_id=f"run-{uuid.uuid4().hex[:12]}", network=net, human=human,
                     av_share=share, av_controller=name, svo=angle, av_model=belief,
                     command_speed_mps=command, seed=seed, steps=steps, solver=solver,
-                    ssm=ssm, preview=preview, engage_s=engage_s, record_dir=record_dir),
-                    share))
+                    ssm=ssm, preview=preview, engage_s=engage_s, record_dir=record_dir,
+                    adapt=adapt), share))
     return out
 
 
@@ -153,5 +153,5 @@ def run_merge_job(job: MergeJob, warmup_s: float, share: float) -> SumoRunResult
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(np.asarray(trace.decision_s), trace.fallbacks, job.solver),
         wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
-        trajectory=merge_trajectory(trace))
+        trajectory=merge_trajectory(trace), adaptation=adaptation_doc(trace.beliefs))
     return with_recording(result, job.record_dir, lambda: merge_recording_data(trace, job))

@@ -13,7 +13,9 @@ ahead is empty to the end of the vehicle's route) the AV sees a virtual leader
 ``FREE_ROAD_GAP_M`` behind at the AV's speed. A Stackelberg AV whose gap is above its own
 maximum (45 m) plans with its soft bounds (the ``soft-bounds`` fallback kind, counted as every
 kind is). An AV is handed to its controller at its first step in the network (or at
-``engage_s``), with SUMO's safety checks off (``setSpeedMode(id, 32)``).
+``engage_s``), with SUMO's safety checks off (``setSpeedMode(id, 32)``). An adaptive AV
+(``--adapt``) learns the vehicle behind it online and starts again from its prior whenever
+another vehicle takes that place (a vehicle merging in between, the follower turning off).
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ import numpy as np
 
 from ...controllers.followers import Follower
 from ...controllers.model import LongitudinalModel
+from ...irl.adaptive import AdaptiveAVFollower
+from ...irl.online import Belief
 from .control import LEADER_SEARCH_M, LeaderPreview, decide_and_apply, make_av
 
 FREE_ROAD_GAP_M = 250.0
@@ -101,6 +105,7 @@ class OpenRoadTrace:
     controller_s: float = 0.0
     plans: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
     slowest_step_s: dict[int, float] = field(default_factory=dict)
+    beliefs: dict[str, list[Belief]] = field(default_factory=dict)
 
 
 def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str],
@@ -134,13 +139,55 @@ def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str]
 
 
 def _behind(veh: Any, vid: str, now: dict[str, tuple[float, float]],
-            min_gap: dict[str, float]) -> np.ndarray:
-    """[gap, speed, acceleration] of the vehicle behind ``vid`` (module docstring)."""
+            min_gap: dict[str, float]) -> tuple[str, np.ndarray]:
+    """The id ("" for none) and [gap, speed, acceleration] of the vehicle behind ``vid``
+    (module docstring)."""
     follower = veh.getFollower(vid, FREE_ROAD_GAP_M)
     fid = follower[0] if follower else ""
     if fid and fid in now and follower[1] >= -1e-9:
-        return np.array([follower[1] + min_gap.get(fid, 0.0), *now[fid]])
-    return np.array([FREE_ROAD_GAP_M, now[vid][0], 0.0])
+        return fid, np.array([follower[1] + min_gap.get(fid, 0.0), *now[fid]])
+    return "", np.array([FREE_ROAD_GAP_M, now[vid][0], 0.0])
+
+
+@dataclass
+class _AV:
+    """One AV of the run: its controller, its lagged model's acceleration state and the id
+    of the vehicle behind it at the last step ("" for none yet)."""
+
+    follower: Follower
+    accel_state_mps2: float
+    behind_id: str = ""
+
+
+def _decide(veh: Any, job: Any, out: OpenRoadTrace, k: int, vid: str, av: _AV,
+            now: dict[str, tuple[float, float]], min_gap: dict[str, float],
+            preview: LeaderPreview) -> None:
+    """One AV's decision at step k (module docstring). An adaptive AV whose follower changed
+    (``getFollower`` names another vehicle) restarts from its prior: a new human is behind."""
+    s = out.series[vid]
+    gap, lead_v = s.gap_m[-1], s.lead_speed_mps[-1]
+    lead_a = 0.0
+    if not math.isfinite(gap):
+        gap, lead_v = FREE_ROAD_GAP_M, job.network.speed_limit_mps
+    elif not math.isfinite(lead_v):
+        lead_v = job.network.speed_limit_mps
+    else:
+        lead_id = veh.getLeader(vid, LEADER_SEARCH_M)[0]
+        lead_a = now[lead_id][1] if lead_id in now else 0.0
+    behind_id, behind = _behind(veh, vid, now, min_gap)
+    if behind_id != av.behind_id:
+        if av.behind_id and behind_id and isinstance(av.follower, AdaptiveAVFollower):
+            av.follower.restart(job.av_model)
+        av.behind_id = behind_id or av.behind_id
+    state = np.array([gap, now[vid][0], av.accel_state_mps2])
+    av.accel_state_mps2, spent, decision = decide_and_apply(
+        veh, vid, av.follower, state, (lead_v, lead_a), behind, preview)
+    out.decision_s.append(spent)
+    out.slowest_step_s[k] = max(out.slowest_step_s.get(k, 0.0), spent)
+    if decision.fallback:
+        out.fallbacks[decision.fallback] = out.fallbacks.get(decision.fallback, 0) + 1
+    if job.record_dir and decision.plan_speed_mps is not None:
+        out.plans[(vid, k)] = np.asarray(decision.plan_speed_mps, dtype=float)
 
 
 def run_steps(sumo: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, *, engage_k: int,
@@ -150,7 +197,7 @@ def run_steps(sumo: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, *, engage
     ``control.make_av`` reads); fills ``out``, its libsumo and controller times included."""
     veh = sumo.vehicle
     preview = LeaderPreview(model.horizon, job.preview, job.network.speed_limit_mps)
-    avs: dict[str, tuple[Follower, list[float]]] = {}   # id -> controller, [a state]
+    avs: dict[str, _AV] = {}
     min_gap: dict[str, float] = {}
     sumo_s = ctrl_s = 0.0
     colliding: set[tuple[str, str]] = set()
@@ -172,33 +219,11 @@ def run_steps(sumo: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, *, engage
         sumo_s += t1 - t0
         if k >= engage_k:
             for vid in ids:
-                if not road.is_av(vid):
-                    continue
-                if vid not in avs:
-                    veh.setSpeedMode(vid, 32)
-                    avs[vid] = (make_av(job, model), [now[vid][1]])
-                follower, a_state = avs[vid]
-                s = out.series[vid]
-                gap, lead_v = s.gap_m[-1], s.lead_speed_mps[-1]
-                lead_a = 0.0
-                if not math.isfinite(gap):
-                    gap, lead_v = FREE_ROAD_GAP_M, job.network.speed_limit_mps
-                elif not math.isfinite(lead_v):
-                    lead_v = job.network.speed_limit_mps
-                else:
-                    lead_id = veh.getLeader(vid, LEADER_SEARCH_M)[0]
-                    lead_a = now[lead_id][1] if lead_id in now else 0.0
-                state = np.array([gap, now[vid][0], a_state[0]])
-                a_state[0], spent, decision = decide_and_apply(
-                    veh, vid, follower, state, (lead_v, lead_a), _behind(veh, vid, now, min_gap),
-                    preview)
-                out.decision_s.append(spent)
-                out.slowest_step_s[k] = max(out.slowest_step_s.get(k, 0.0), spent)
-                if decision.fallback:
-                    out.fallbacks[decision.fallback] = out.fallbacks.get(decision.fallback,
-                                                                         0) + 1
-                if job.record_dir and decision.plan_speed_mps is not None:
-                    out.plans[(vid, k)] = np.asarray(decision.plan_speed_mps, dtype=float)
+                if road.is_av(vid):
+                    if vid not in avs:
+                        veh.setSpeedMode(vid, 32)
+                        avs[vid] = _AV(make_av(job, model), now[vid][1])
+                    _decide(veh, job, out, k, vid, avs[vid], now, min_gap, preview)
         t0 = time.perf_counter()
         ctrl_s += t0 - t1
         sumo.simulationStep()
@@ -209,3 +234,5 @@ def run_steps(sumo: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, *, engage
         colliding = pairs
         out.teleports += sumo.simulation.getStartingTeleportNumber()
     out.sumo_s, out.controller_s = sumo_s, ctrl_s
+    out.beliefs = {vid: list(av.follower.beliefs) for vid, av in avs.items()
+                   if isinstance(av.follower, AdaptiveAVFollower)}

@@ -133,7 +133,9 @@ def with_recording(result: SumoRunResult, record_dir: str | None, data: Any) -> 
 
 def adaptation_doc(beliefs: dict[str, list[Any]]) -> dict[str, Any] | None:
     """``adaptation`` of an adaptive run: per AV, as ``evaluate``'s (DESIGN.md: the updates,
-    the final weights, tau_H and d_s) and the beliefs over time; None without beliefs."""
+    the final weights, tau_H and d_s) and the beliefs over time (``t_s``: since the AV's
+    controller took over; a restart behind a new follower is a belief equal to the prior);
+    None without beliefs."""
     if not beliefs:
         return None
     by_av = {}

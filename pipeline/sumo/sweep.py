@@ -51,7 +51,7 @@ from ...controllers.params import HumanModel
 from ...controllers.qp import SOLVERS
 from ..engine.local import init_worker
 from ..engine.ray_tasks import ray_batches
-from ..errors import InputError, NotYetError
+from ..errors import InputError
 from ..evaluate import parse_av_controllers, parse_svo_list
 from ..fits import human_model
 from ..models import parse_model_spec
@@ -157,9 +157,6 @@ def _check(network: str, vehicles: int, steps: int, workers: int, solver: str, *
     elif network not in NETWORKS:
         raise InputError(f"--network: unknown network {network!r}: use ring, merge or a "
                          "FILE.sumocfg")
-    if adapt and network != "ring":
-        raise NotYetError(f"--adapt is built for the ring only, not yet for --network "
-                          f"{network} (there the vehicle behind an AV changes)")
     if engine not in ("local", "ray"):
         raise InputError(f"--engine must be local or ray, got {engine!r}")
     if vehicles < 2:
@@ -199,7 +196,8 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
     node with socialav[sumo]); ``record_dir``: a Rerun recording of each run there
     (``sumo.recording``; None: none), removed again when the sweep fails or is interrupted.
     ``adapt``: each Stackelberg AV learns the human behind it online, from ``av_model`` as
-    its prior (``evaluate --adapt``'s estimator; the ring only). ``network``: ``ring``,
+    its prior (``evaluate --adapt``'s estimator; on an open network it starts again from the
+    prior when another vehicle takes the place behind, ``open_road``). ``network``: ``ring``,
     ``merge`` or a user's ``FILE.sumocfg`` (``user_network``: their vehicles are the humans;
     ``human`` only sets FollowerStopper's command speed there).
     InputError for bad options; nothing is stored then."""
@@ -249,7 +247,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
             jobs = list(user_jobs(user, driver, shares=shares, controllers=controllers,
                                   angles=angles, seeds=seed_list, steps=steps, belief=belief,
                                   solver=solver, ssm=ssm, preview=preview, engage_s=engage_s,
-                                  record_dir=rec))
+                                  record_dir=rec, adapt=adapt))
             options.update(sumocfg=user.info(), scenarios=[f"sumo:{user.config_file.name}"])
             what = f"{user.config_file.name}, speed limit {user.speed_limit_mps:g} m/s"
         elif network == "ring":
@@ -267,7 +265,7 @@ def run_sumo_sweep(db: Path | str, *, network: str = "ring", vehicles: int = 22,
             jobs = list(merge_jobs(net, driver, shares=shares, controllers=controllers,
                                    angles=angles, seeds=seed_list, steps=steps, belief=belief,
                                    solver=solver, ssm=ssm, preview=preview, engage_s=engage_s,
-                                   record_dir=rec))
+                                   record_dir=rec, adapt=adapt))
             options.update(merge=net.info())
             what = (f"merge {net.length_m:.0f} m, highway {merge.highway_veh_h:g} veh/h, ramp "
                     f"{merge.ramp_veh_h:g} veh/h")

@@ -113,6 +113,7 @@ class UserJob:
     preview: str = "speed"
     engage_s: float = 0.0
     record_dir: str | None = None
+    adapt: bool = False
 
 
 def user_sumo_args(job: UserJob, ssm_file: Path) -> list[str]:

@@ -15,7 +15,7 @@ from ...controllers.params import HumanModel
 from .control import DT_S, STACKELBERG
 from .humans import HumanDriver, critical_speed
 from .merge_runs import HUMANS_ONLY, merge_figures, merge_vehicle_metrics
-from .records import SumoRunResult, solver_stats, with_recording
+from .records import SumoRunResult, adaptation_doc, solver_stats, with_recording
 from .trajectory import merge_trajectory, user_recording_data
 from .user_network import UserJob, UserNetwork, simulate_user
 
@@ -23,7 +23,7 @@ from .user_network import UserJob, UserNetwork, simulate_user
 def user_jobs(net: UserNetwork, human: HumanDriver, *, shares: Sequence[float],
               controllers: Sequence[str], angles: Sequence[float], seeds: Sequence[int],
               steps: int, belief: HumanModel, solver: str, ssm: bool, preview: str = "speed",
-              engage_s: float = 0.0, record_dir: str | None = None
+              engage_s: float = 0.0, record_dir: str | None = None, adapt: bool = False
               ) -> list[tuple[UserJob, float]]:
     """The runs of the matrix: share 0 once per seed without AVs; every other share, the
     Stackelberg AV at every angle and each other controller once. FollowerStopper's U: the
@@ -39,7 +39,7 @@ def user_jobs(net: UserNetwork, human: HumanDriver, *, shares: Sequence[float],
                     run_id=f"run-{uuid.uuid4().hex[:12]}", network=net, av_share=share,
                     av_controller=name, svo=angle, av_model=belief, command_speed_mps=command,
                     seed=seed, steps=steps, solver=solver, ssm=ssm, preview=preview,
-                    engage_s=engage_s, record_dir=record_dir), share))
+                    engage_s=engage_s, record_dir=record_dir, adapt=adapt), share))
     return out
 
 
@@ -63,5 +63,6 @@ def run_user_job(job: UserJob, warmup_s: float, share: float,
         metric_settings={**DEFAULT_METRIC_SETTINGS.as_dict(), "warmup_s": warmup_s},
         solver=solver_stats(np.asarray(trace.decision_s), trace.fallbacks, job.solver),
         wall_s=trace.wall_s, sumo_s=trace.sumo_s, controller_s=trace.controller_s,
-        trajectory=merge_trajectory(trace)), job.record_dir,
+        trajectory=merge_trajectory(trace), adaptation=adaptation_doc(trace.beliefs)),
+        job.record_dir,
         lambda: user_recording_data(trace, job, avs))

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from socialav.pipeline.cli import app
-from socialav.pipeline.errors import InputError, NotYetError
+from socialav.pipeline.errors import InputError
 from socialav.pipeline.store import Store
 from socialav.pipeline.sumo.control import LeaderPreview
 from socialav.pipeline.sumo.humans import parse_human, uniform_equilibrium_speed
@@ -194,5 +194,3 @@ def test_adaptive_av_learns_the_sumo_human_behind_it(tmp_path: Path) -> None:
     with Store(db, read_only=True) as store:
         stored = store.query("SELECT adaptation FROM runs")["adaptation"].iloc[0]
     assert json.loads(stored)["by_av"][av]["updates"] == doc["updates"]
-    with pytest.raises(NotYetError, match="ring only"):
-        run_sumo_sweep(tmp_path / "m.duckdb", network="merge", adapt=True, steps=100)

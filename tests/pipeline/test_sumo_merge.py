@@ -130,3 +130,28 @@ def test_bad_merge_options_exit_2(tmp_path: Path, args: list[str], needle: str) 
     assert res.exit_code == 2, res.output
     assert needle in res.stderr and len(res.stderr.strip().splitlines()) == 1
     assert not db.exists()
+
+
+@needs_sumo
+def test_adaptive_avs_on_the_merge(tmp_path: Path) -> None:
+    """--adapt on the merge: every AV that stayed past the first refit (10 s) learned; an AV
+    whose follower changed (a ramp vehicle merging in behind it) started again from its prior:
+    a belief equal to the prior after the first, at a later time."""
+    result = run_sumo_sweep(tmp_path / "a.duckdb", network="merge", av_share="0.25",
+                            av_controller="stackelberg", svo="pi/4", adapt=True,
+                            steps=600, workers=1, ssm=False)
+    (run,) = result.runs
+    assert run.adaptation is not None and run.metrics["collisions"] == 0
+    by_av = run.adaptation["by_av"]
+    assert set(by_av) == set(run.av_ids)
+    learned = [d for d in by_av.values() if d["updates"] >= 1]
+    assert learned
+    keys = ("acceleration", "desired_speed", "relative_speed", "relative_distance",
+            "tau_h_s", "ds_m")
+    restarted = 0
+    for d in by_av.values():
+        t = [b["t_s"] for b in d["beliefs"]]
+        assert t == sorted(t) and t[-1] <= 60.0
+        prior = d["beliefs"][0]
+        restarted += any(all(b[k] == prior[k] for k in keys) for b in d["beliefs"][1:])
+    assert restarted >= 1          # seed 0: three AVs got a ramp vehicle in behind them
