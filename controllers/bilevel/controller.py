@@ -15,7 +15,8 @@ One control step (``plan``):
    response, the region-constrained piece walk (``walk.walk_pieces``), which only descends
    and stops at a local optimum within the step.
 2. Second starts (``starts``): the last pattern shifted or delayed, and on a cadence the
-   egoistic plan's best response; the cheapest certified plan is kept.
+   egoistic plan's best response; after a jump in the state the cold search with more starts
+   (``starts.cold_starts``); the cheapest certified plan is kept.
 3. Every plan is certified (``Certifier``): the predicting piece's primal-dual pair checked
    against the KKT conditions of the human's full QP, else the QP re-solved independently;
    ``plan.br_error`` is the inf-norm difference between certificate and prediction.

@@ -40,6 +40,14 @@ class StackelbergSettings:
     """Piece QPs of a second walk before it is compared with the first."""
     screen_steps: int = 4
     """Every this many steps the egoistic start is screened."""
+    cold_kink_walks: int = 10
+    """A cold search's walks from patterns next to its plan's in time (``starts.cold_starts``:
+    all switches a step later or earlier, one switch moved, a run bridged or dropped): at most
+    this many (0: none)."""
+    cold_first_plan: bool = False
+    """The first plan since construction or ``reset`` takes the extra starts too (always the
+    cold search beside a stale warm start does). Off by default: it moves the first plan of
+    some closed loops, and with them run-all's pinned Table III."""
     max_shifted_steps: int = 5
     """Steps in a row the previous-shifted fallback may serve (then the egoistic plan)."""
     kkt_tol: float = 1e-9
@@ -78,7 +86,7 @@ class StackelbergSettings:
             elif isinstance(value, bool):
                 continue
             elif isinstance(value, int):
-                low = 0 if f.name == "adjacent_tries" else 1
+                low = 0 if f.name in ("adjacent_tries", "cold_kink_walks") else 1
                 if value < low:
                     raise ValueError(f"StackelbergSettings.{f.name} must be at least {low}, "
                                      f"got {value!r}")

@@ -11,6 +11,11 @@
 * The egoistic start: every ``screen_steps``-th step a cheap screen (``egoistic_may_win``)
   decides whether the search also runs from the egoistic plan's best response (always when
   the warm search fails); the cheaper certified plan is kept.
+* A cold search (after a jump in the state; with ``cold_first_plan`` also the first plan
+  since construction or ``reset``) also walks from the egoistic plan's best-response pattern
+  itself, then over the times of its pattern's switches (``cold_starts``): on random states
+  the search from the egoistic plan can end on a kink whose time is one of several local
+  optima, one a step or a few later or earlier cheaper.
 
 ``StartSchedule`` is the cadence, the one piece of this carried from step to step.
 """
@@ -156,13 +161,101 @@ def egoistic_may_win(search: PieceSearch, ctx: StepContext, plan: CertifiedPlan)
     return region.contains(res.x, search.settings.region_tol)
 
 
+def kink_moves(pattern: Pattern) -> list[Pattern]:
+    """The patterns next to ``pattern`` in time, in one group of rows (the |.| slack's two
+    rows together, the gap rows, the speed rows), in this order: the runs of equal rows
+    between two runs of the same rows filled with them; where the rows of k + 1 differ from
+    those of k (a switch), the switch moved one step later (k + 1 takes k's rows) or earlier
+    (k takes k + 1's); each run dropped (filled with the rows before it, or after it).
+    Normalized, each once, ``pattern`` left out."""
+    n = pattern.rows.horizon
+    blocks = pattern.side.reshape(4, n)
+    seen = {pattern.normalized().key()}
+    moves: list[Pattern] = []
+    bridges: list[Pattern] = []
+    drops: list[Pattern] = []
+
+    def add(out: list[Pattern], group: slice, cols: slice, src: int) -> None:
+        side = blocks.copy()
+        side[group, cols] = blocks[group, src:src + 1]
+        candidate = Pattern(side.reshape(-1), pattern.rows).normalized()
+        if candidate.key() not in seen:
+            seen.add(candidate.key())
+            out.append(candidate)
+
+    for group in (slice(0, 2), slice(2, 3), slice(3, 4)):
+        rows = blocks[group]
+        switches = np.flatnonzero(np.any(rows[:, 1:] != rows[:, :-1], axis=0)).tolist()
+        for k in switches:
+            add(moves, group, slice(k + 1, k + 2), k)
+            add(moves, group, slice(k, k + 1), k + 1)
+        edges = [0, *(k + 1 for k in switches), n]
+        runs = list(zip(edges[:-1], edges[1:], strict=True))
+        for i, (a, b) in enumerate(runs):
+            if a > 0:
+                add(drops, group, slice(a, b), a - 1)
+            if b < n:
+                add(drops, group, slice(a, b), b)
+            # the runs up to the next one with these rows, filled with them
+            same = [c for c, _ in runs[i + 2:] if np.array_equal(rows[:, c], rows[:, a])]
+            if same:
+                add(bridges, group, slice(b, same[0]), a)
+    return bridges + moves + drops
+
+
+def cold_starts(search: PieceSearch, ctx: StepContext, found: SearchOutcome) -> SearchOutcome:
+    """More starts for a cold search's plan (``found``, from ``search.search(ctx, None,
+    False)``): the walk from the egoistic plan's best-response pattern (the search itself runs
+    the fixed point from it first), then a neighbour walk over the switches' times: from the
+    cheapest plan's final pattern, walks from it delayed and advanced by one step (all its
+    switches, ``offset_pattern``) and from each of its ``kink_moves`` (one switch moved or one
+    run dropped) until one wins, then again from the winner's, at most ``cold_kink_walks``
+    walks in all. Every walk is
+    ``alternative_walk``: certified only when it wins."""
+    plan, iterations = found.plan, found.piece_qps
+    budget = search.settings.cold_kink_walks
+    if plan is None or plan.next_start is None or budget == 0:
+        return found
+    tried: set[bytes] = set()
+    ego = ctx.egoistic
+    if ego is not None and ego.response.duals is not None:
+        start = search.pieces.pattern_of(ego.response.duals)
+        tried.add(start.normalized().key())
+        alt = alternative_walk(search, ctx, start, plan.next_start, plan)
+        iterations += alt.piece_qps
+        plan = alt.plan if alt.plan is not None else plan
+    won = True
+    while won and budget > 0 and plan.next_start is not None:
+        won = False
+        last = plan.next_start
+        for start in [offset_pattern(last, 1).normalized(),
+                      last.shifted().normalized(), *kink_moves(last)]:
+            if budget == 0:
+                break
+            if start.key() in tried:
+                continue
+            tried.add(start.key())
+            budget -= 1
+            alt = alternative_walk(search, ctx, start, last, plan)
+            iterations += alt.piece_qps
+            if alt.plan is not None:
+                plan, won = alt.plan, True
+                break
+    return SearchOutcome(plan, iterations)
+
+
 def best_plan(search: PieceSearch, schedule: StartSchedule, ctx: StepContext) -> SearchOutcome:
     """Steps 1-2 of ``StackelbergController.plan``: the search from the warm start, the second
     walk where the schedule asks for one, the egoistic start where due (always when the warm
-    search fails); the cheapest certified plan (None: the fallback ladder) and the piece QPs
-    solved."""
+    search fails), with ``cold_starts`` for the cold search after a jump and, where
+    ``cold_first_plan``, for the first plan; the cheapest certified plan (None: the fallback
+    ladder) and the piece QPs solved."""
     warm = ctx.warm
+    # no plan yet (first since construction or reset), or the state jumped
+    cold = ctx.compare_cold or (warm.expected is None and search.settings.cold_first_plan)
     found = search.search(ctx, warm.pattern, warm.on_kink)
+    if cold and warm.pattern is None:
+        found = cold_starts(search, ctx, found)
     plan, iterations = found.plan, found.piece_qps
     step = schedule.tick()
     for d in schedule.offsets(step, ctx.av):
@@ -177,6 +270,8 @@ def best_plan(search: PieceSearch, schedule: StartSchedule, ctx: StepContext) ->
     if warm.pattern is not None and (plan is None or ctx.compare_cold or (
             schedule.screen_due(step) and egoistic_may_win(search, ctx, plan))):
         alt_e = search.search(ctx, None, False)
+        if cold:
+            alt_e = cold_starts(search, ctx, alt_e)
         iterations += alt_e.piece_qps
         if alt_e.plan is not None and (plan is None or alt_e.plan.cost < plan.cost):
             plan = alt_e.plan
