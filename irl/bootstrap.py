@@ -48,9 +48,14 @@ class ParameterInterval:
     median: float
     std: float
 
+    @property
+    def degenerate(self) -> bool:
+        """Every resample gave the same value (a parameter held at its bound, say)."""
+        return self.low == self.high
+
     def as_dict(self) -> dict[str, Any]:
         return {"estimate": self.estimate, "low": self.low, "high": self.high,
-                "median": self.median, "std": self.std}
+                "median": self.median, "std": self.std, "degenerate": self.degenerate}
 
 
 @dataclass(frozen=True)

@@ -85,7 +85,7 @@ def _bootstrap_table(boot: BootstrapResult) -> Table:
         table.add_column(col, justify="left" if col == "parameter" else "right")
     for name, p in d["parameters"].items():
         table.add_row(name, f"{p['estimate']:.4g}", f"{p['low']:.4g}", f"{p['high']:.4g}",
-                      f"{p['std']:.3g}")
+                      f"{p['std']:.3g}" + (" (every resample)" if p["degenerate"] else ""))
     return table
 
 

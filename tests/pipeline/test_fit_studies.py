@@ -88,7 +88,8 @@ def test_bootstrap_cli(db: Path) -> None:
     assert code == 0, err
     doc = json.loads(out)
     assert doc["n_resamples"] == 2 and doc["seed"] == 3
-    assert set(doc["parameters"]["tau_h_s"]) == {"estimate", "low", "high", "median", "std"}
+    assert set(doc["parameters"]["tau_h_s"]) == {"estimate", "low", "high", "median", "std",
+                                                 "degenerate"}
     code, out, err = _run(["--db", str(db), "--bootstrap", "2", "--events", FEW])
     assert code == 0, err
     assert "97.5%" in out and "tau_h_s" in out
