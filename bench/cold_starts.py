@@ -123,8 +123,8 @@ def main() -> None:
         if args.pairs:
             warm_pairs(args.pairs)
         if args.states:
-            reset_plans(args.states, StackelbergSettings())
-            reset_plans(args.states, StackelbergSettings(cold_first_plan=True,
+            reset_plans(args.states, StackelbergSettings(cold_first_plan=False))   # one start
+            reset_plans(args.states, StackelbergSettings(cold_first_plan=True,  # the default
                                                          cold_kink_walks=args.cold_kink_walks))
 
 

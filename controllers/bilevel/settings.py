@@ -44,10 +44,12 @@ class StackelbergSettings:
     """A cold search's walks from patterns next to its plan's in time (``starts.cold_starts``:
     all switches a step later or earlier, one switch moved, a run bridged or dropped): at most
     this many (0: none)."""
-    cold_first_plan: bool = False
+    cold_first_plan: bool = True
     """The first plan since construction or ``reset`` takes the extra starts too (always the
-    cold search beside a stale warm start does). Off by default: it moves the first plan of
-    some closed loops, and with them run-all's pinned Table III."""
+    cold search beside a stale warm start does): with one start, 2 of 50 (8 of 300) random
+    reset plans were improvable by a nested SLSQP by up to 1.8% (2.5%); with these, none by more
+    than 1e-4 (``bench/cold_starts.py``), for a reset plan's CPU median 2.5 -> 3.0 ms. False
+    gives the one-start first plan of before."""
     max_shifted_steps: int = 5
     """Steps in a row the previous-shifted fallback may serve (then the egoistic plan)."""
     kkt_tol: float = 1e-9

@@ -18,7 +18,8 @@ from test_solvers_and_optimality import nested_polish  # the same SLSQP referenc
 N = 30
 PHI = np.pi / 4
 V_L = 30.0
-MULTI = StackelbergSettings(cold_first_plan=True)
+MULTI = StackelbergSettings(cold_first_plan=True)      # the default
+ONE = StackelbergSettings(cold_first_plan=False)       # one start, as before
 
 
 def bench_state(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -46,7 +47,7 @@ def test_a_cold_plan_is_not_improved_by_a_nested_polish(seed: int) -> None:
     relative; from the one-start plan by more than 1e-3 (the state is one where it matters)."""
     av, hv, pv = bench_state(np.random.default_rng(seed))
     costs = {}
-    for name, settings in (("one", None), ("multi", MULTI)):
+    for name, settings in (("one", ONE), ("multi", MULTI)):
         ctrl = fresh(settings)
         plan = ctrl.plan(av, hv, pv)
         assert plan.status == "solved" and plan.br_error <= 1e-5 and not plan.fallback
@@ -63,11 +64,12 @@ def test_a_cold_plan_is_not_improved_by_a_nested_polish(seed: int) -> None:
 
 
 def test_no_extra_start_without_cold_first_plan_or_budget() -> None:
-    """The defaults plan the first step from one start, as ``cold_kink_walks = 0`` does with
-    ``cold_first_plan``: the same plan and piece QPs."""
+    """``cold_first_plan=False`` plans the first step from one start, as ``cold_kink_walks =
+    0`` does with it: the same plan and piece QPs; the defaults take the extra starts."""
     av, hv, pv = bench_state(np.random.default_rng(1047))
     plans = [fresh(s).plan(av, hv, pv) for s in
-             (None, StackelbergSettings(cold_first_plan=True, cold_kink_walks=0), MULTI)]
+             (StackelbergSettings(cold_first_plan=False),
+              StackelbergSettings(cold_first_plan=True, cold_kink_walks=0), None)]
     assert np.array_equal(plans[0].u_av, plans[1].u_av)
     assert plans[0].iterations == plans[1].iterations
     assert plans[2].cost < plans[0].cost and plans[2].iterations > plans[0].iterations
@@ -109,7 +111,7 @@ def test_after_a_jump_the_cold_search_takes_the_extra_starts() -> None:
         assert ctrl.stats.stale_starts == 1 and ctrl.stats.relaxations == 0
         assert got.status == "solved" and got.br_error <= 1e-5
         multi = fresh(MULTI).plan(*second)
-        one = fresh().plan(*second)
+        one = fresh(ONE).plan(*second)
         assert got.cost <= multi.cost + 1e-9 * abs(multi.cost)
         assert got.cost < one.cost - 1e-3 * abs(one.cost)
 
