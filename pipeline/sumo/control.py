@@ -225,19 +225,24 @@ class LeaderPreview:
 
 
 def decide_and_apply(veh: Any, vid: str, follower: Follower, state: np.ndarray,
-                     lead: tuple[float, float], behind: np.ndarray, preview: LeaderPreview
-                     ) -> tuple[float, float, Decision]:
+                     lead: tuple[float, float], behind: np.ndarray, preview: LeaderPreview,
+                     *, by_speed: bool = False) -> tuple[float, float, Decision, float]:
     """One AV's decision from its ``state`` and its leader's (speed, acceleration), applied to
     SUMO (module docstring): (the new acceleration state of its lagged model, the decision's
-    time [s], the decision)."""
+    time [s], the decision, the speed it commands for the next step [m/s]). ``by_speed``:
+    command that speed with ``setSpeed``, which SUMO caps by the checks the vehicle's speed
+    mode keeps (``open_road``), instead of ``setAcceleration``, which it does not."""
     lead_v, lead_a = lead
     td = time.perf_counter()
     decision = follower.decide(state, Ahead(lead_v, preview(lead_v, lead_a)), behind)
     spent = time.perf_counter() - td
     nxt, _ = follower.advance(state, decision.u_mps2, lead_v, DT_S)
     v_next = max(float(nxt[1]), 0.0)
-    veh.setAcceleration(vid, (v_next - float(state[1])) / DT_S, DT_S)
-    return float(nxt[2]), spent, decision
+    if by_speed:
+        veh.setSpeed(vid, v_next)
+    else:
+        veh.setAcceleration(vid, (v_next - float(state[1])) / DT_S, DT_S)
+    return float(nxt[2]), spent, decision, v_next
 
 
 def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
@@ -247,7 +252,7 @@ def _control(veh: Any, out: SimTrace, k: int, j: int, slot: int, vid: str,
     lead, back = (slot + 1) % n, (slot - 1) % n
     state = np.array([out.gap_m[k, slot], out.speed_mps[k, slot], accel_state_mps2])
     behind = np.array([out.gap_m[k, back], out.speed_mps[k, back], out.accel_mps2[k, back]])
-    a_next, out.decision_s[k, j], decision = decide_and_apply(
+    a_next, out.decision_s[k, j], decision, _ = decide_and_apply(
         veh, vid, follower, state, (float(out.speed_mps[k, lead]),
                                     float(out.accel_mps2[k, lead])), behind, preview)
     if decision.fallback:

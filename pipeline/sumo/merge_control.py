@@ -11,6 +11,14 @@ on the ramp, NNNN the vehicle's number in the run's departure order.
 The steps are ``open_road.run_steps``'s (every vehicle sampled, the AVs deciding, the free
 road's virtual leader and follower), with positions in metres along the main line
 (``MergeNetwork.position_m``) and the detector's vehicles counted.
+
+The merge's virtual leader (``merge_virtual_leader``, the mapping of merging vehicles onto
+the main line of the merging-control literature): an AV within ``MERGE_VIEW_M`` of the merge
+node also sees every ramp vehicle not yet on ``downstream`` at its distance to the node, as
+if it drove on the highway; the nearest such vehicle ahead of the AV (its mapped front past
+the AV's front) is a leader at gap = mapped front - AV front - vehicle length (at least
+``MIN_VIRTUAL_GAP_M``), with its speed and acceleration. So the AV makes room for a vehicle
+the zipper will put in front of it instead of meeting it on the downstream lane.
 """
 
 from __future__ import annotations
@@ -20,17 +28,20 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ...controllers.model import LongitudinalModel
 from ...controllers.params import HumanModel
 from .control import AV_COLOR, DT_S, HUMAN_COLOR, import_libsumo, sumo_args
-from .humans import HumanDriver
+from .humans import VEHICLE_LENGTH_M, HumanDriver
 from .merge_network import DETECTOR_ID, DOWNSTREAM, HIGHWAY, RAMP, MergeNetwork, departures
 from .open_road import OpenRoad, OpenRoadTrace, VehicleSeries, run_steps
 
 MergeTrace = OpenRoadTrace      # what a merge run records (open_road)
+MERGE_VIEW_M = 150.0
+MIN_VIRTUAL_GAP_M = 0.1
 __all__ = ["MergeJob", "MergeTrace", "VehicleSeries", "merge_routes_xml", "simulate_merge"]
 
 
@@ -95,13 +106,40 @@ def merge_routes_xml(job: MergeJob) -> str:
     return "\n".join(lines) + "\n"
 
 
+def merge_virtual_leader(net: MergeNetwork) -> Any:
+    """The merge's ``OpenRoad.virtual_leader`` (module docstring)."""
+    node, downstream = net.highway_built_m, net.downstream_start_m
+
+    def leader(vid: str, out: OpenRoadTrace, now: dict[str, tuple[float, float]]
+               ) -> tuple[float, float, float] | None:
+        p_av = out.series[vid].position_m[-1]
+        if not (node - MERGE_VIEW_M <= p_av < downstream):
+            return None
+        best: tuple[float, float, float] | None = None
+        for other, (speed, accel) in now.items():
+            series = out.series.get(other)
+            if not other.startswith("rp") or series is None:
+                continue
+            p = series.position_m[-1]
+            if p >= downstream:
+                continue                      # on downstream: SUMO's getLeader sees it
+            mapped = node + p if p < 0 else p  # the ramp's metres to the node, on the highway
+            gap = mapped - p_av - VEHICLE_LENGTH_M
+            if mapped > p_av and (best is None or gap < best[0]):
+                best = (max(gap, MIN_VIRTUAL_GAP_M), speed, accel)
+        return best
+
+    return leader
+
+
 def simulate_merge(job: MergeJob) -> MergeTrace:
     """Run ``job`` in this process's libsumo (module docstring)."""
     sumo = import_libsumo()
     net = job.network
     road = OpenRoad(position=lambda veh, vid: net.position_m(veh.getRoadID(vid),
                                                              veh.getLanePosition(vid)),
-                    is_av=lambda vid: vid.startswith("av"), detector=DETECTOR_ID)
+                    is_av=lambda vid: vid.startswith("av"), detector=DETECTOR_ID,
+                    virtual_leader=merge_virtual_leader(net))
     out = MergeTrace()
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="socialav-merge-") as tmp:

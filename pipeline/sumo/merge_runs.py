@@ -17,8 +17,12 @@ induction loop (the vehicles it reported after the warm-up); ``min_ttc_s`` and
 ``fuel_l_per_100km`` over every vehicle's samples after the warm-up; ``vehicles_inserted``,
 ``insertion_backlog`` (vehicles whose departure had come but SUMO could not insert by the end:
 the entrances were blocked) and ``av_share_inserted`` (the AVs' share of the inserted
-vehicles); collisions and teleports as on the ring. Per vehicle (``vehicles``): the studies'
-metrics of every vehicle with at least ``MIN_SAMPLES`` samples after the warm-up.
+vehicles); ``virtual_leader_steps`` (AV steps that followed a merging vehicle mapped onto the
+highway, ``merge_control``) and ``junction_slowdowns`` (AV steps SUMO's right of way held below
+the command, ``open_road``), ``far_leader_steps`` (Stackelberg AV steps behind the far
+leader's stand-in, ``open_road``); collisions and teleports as on the ring. Per vehicle
+(``vehicles``): the studies' metrics of every vehicle with at least ``MIN_SAMPLES`` samples
+after the warm-up.
 """
 
 from __future__ import annotations
@@ -126,6 +130,9 @@ def merge_figures(trace: MergeTrace, x_det: float | None, steps: int, k0: int,
         "teleports": trace.teleports,
         "min_gap_m": float(np.nanmin(gaps)) if np.isfinite(gaps).any() else None,
         "vehicles_inserted": trace.inserted, "insertion_backlog": trace.backlog,
+        "virtual_leader_steps": trace.virtual_leader_steps,
+        "junction_slowdowns": trace.junction_slowdowns,
+        "far_leader_steps": trace.far_leader_steps,
         "av_share_inserted": n_av / trace.inserted if trace.inserted else 0.0,
         "sumo_fuel_l_per_100km": (sumo_fuel_l * 1e5 / all_distance if all_distance >= 1.0
                                   else None),

@@ -1,21 +1,36 @@
-"""The stepping core of a SUMO network with inflows and exits (the merge, a user's
-``.sumocfg``): every vehicle in the network sampled each step, each AV deciding, SUMO's
-collisions and teleports counted.
+"""The stepping core of a SUMO network with inflows and exits (the merge, a user's ``.sumocfg``):
+every vehicle in the network sampled each step, each AV deciding, SUMO's collisions and
+teleports counted.
 
-Each step, for every vehicle in the network: speed, SUMO's acceleration, fuel rate, its
-position along the road (``OpenRoad.position``: the merge's main-line metres, a user network's
-odometer), the bumper gap to its leader (``getLeader`` plus its own minGap) and the leader's
-speed. Each AV (``OpenRoad.is_av``) then decides as on the ring (``control.decide_and_apply``:
-state [gap, speed, its lagged model's acceleration], the leader's preview, the vehicle behind
-it from ``getFollower`` plus that vehicle's minGap). Where SUMO finds no vehicle ahead (the road
-ahead is empty to the end of the vehicle's route) the AV sees a virtual leader
-``FREE_ROAD_GAP_M`` ahead at the speed limit; where it finds none behind, a virtual follower
-``FREE_ROAD_GAP_M`` behind at the AV's speed. A Stackelberg AV whose gap is above its own
-maximum (45 m) plans with its soft bounds (the ``soft-bounds`` fallback kind, counted as every
-kind is). An AV is handed to its controller at its first step in the network (or at
-``engage_s``), with SUMO's safety checks off (``setSpeedMode(id, 32)``). An adaptive AV
-(``--adapt``) learns the vehicle behind it online and starts again from its prior whenever
-another vehicle takes that place (a vehicle merging in between, the follower turning off).
+Each step, for every vehicle in the network: speed, SUMO's acceleration, fuel rate, its position
+along the road (``OpenRoad.position``: the merge's main-line metres, a user network's odometer),
+the bumper gap to its leader (``getLeader`` plus its own minGap) and the leader's speed. Each AV
+(``OpenRoad.is_av``) then decides as on the ring (``control.decide_and_apply``: state [gap,
+speed, its lagged model's acceleration], the leader's preview, the vehicle behind it from
+``getFollower`` plus that vehicle's minGap). Where SUMO finds none behind, a virtual follower
+``FREE_ROAD_GAP_M`` behind at the AV's speed stands in. Ahead, an open road has gaps that a ring
+does not: the Stackelberg AV's plans keep its gap within 45 m (Table I), and a leader farther
+away (or none, to the end of the route) put it on its soft bounds, which let it drive past the
+speed limit into the traffic ahead (measured, every highway vehicle an AV: 53 m/s and 45
+collisions in 150 s). So a Stackelberg AV whose leader is more than ``FAR_GAP_M`` ahead sees a
+virtual leader ``FAR_GAP_M`` ahead driving at the approach speed (``approach_speed``: from it,
+braking at ``APPROACH_DECEL_MPS2`` over the remaining distance ends at the real leader's speed;
+the speed limit at most, and without a leader): it reaches the real leader continuously as the
+gap closes to ``FAR_GAP_M`` (counted: ``far_leader_steps``). The other controllers take any gap
+and see the real leader (the free road: ``FREE_ROAD_GAP_M`` ahead at the speed limit). An AV is
+handed to its controller at its first step in the network (or at ``engage_s``) with SUMO's speed
+mode ``OPEN_ROAD_SPEED_MODE`` = 8 (every check off but the right of way at junctions), its speed
+commanded with ``setSpeed`` (SUMO caps it by the checks kept; ``setAcceleration`` it does not);
+a step where SUMO held an AV more than ``SLOWDOWN_TOL_MPS`` below its command is counted
+(``junction_slowdowns``). The controllers follow one leader, and at the merge's zipper a ramp
+vehicle joins in front of an AV from a lane the AV's ``getLeader`` does not see: with SUMO's
+checks alone the AV drove into it (measured: 5 AV collisions in the 18 Stackelberg runs of
+``bench/sumo_merge.py``, all at the merge point, the AV the collider, with speed mode 32 and
+with 8). A road may therefore name a virtual leader (``OpenRoad.virtual_leader``, the merge's in
+``merge_control``): where it is closer than SUMO's leader, the AV follows it (counted:
+``virtual_leader_steps``). An adaptive AV (``--adapt``) learns the vehicle behind it online and
+starts again from its prior whenever another vehicle takes that place (a vehicle merging in
+between, the follower turning off).
 """
 
 from __future__ import annotations
@@ -32,9 +47,13 @@ from ...controllers.followers import Follower
 from ...controllers.model import LongitudinalModel
 from ...irl.adaptive import AdaptiveAVFollower
 from ...irl.online import Belief
-from .control import LEADER_SEARCH_M, LeaderPreview, decide_and_apply, make_av
+from .control import LEADER_SEARCH_M, STACKELBERG, LeaderPreview, decide_and_apply, make_av
 
 FREE_ROAD_GAP_M = 250.0
+FAR_GAP_M = 40.0                # the Stackelberg AV's view (its plans keep gaps <= 45 m)
+APPROACH_DECEL_MPS2 = 2.0       # the far leader's approach: brake at this to its speed
+OPEN_ROAD_SPEED_MODE = 8        # SUMO's checks off, but the right of way at junctions
+SLOWDOWN_TOL_MPS = 0.05
 
 
 @dataclass
@@ -42,14 +61,18 @@ class OpenRoad:
     """How the core sees a network: a vehicle's road position [m] (``position(vehicle module,
     id)``), which ids are AVs, the induction loop whose vehicles count as passing (None:
     none), a hook given the ids SUMO inserted at each step (a user network decides there
-    which are AVs), and whether each vehicle's SUMO x, y and heading are kept (a recording
-    of a user's network draws them)."""
+    which are AVs), whether each vehicle's SUMO x, y and heading are kept (a recording of a
+    user's network draws them), and a virtual leader of an AV (module docstring): given the
+    AV's id, the trace so far and every vehicle's (speed, acceleration), its (gap [m], speed,
+    acceleration), or None."""
 
     position: Callable[[Any, str], float]
     is_av: Callable[[str], bool]
     detector: str | None = None
     on_departed: Callable[[Any, list[str]], None] | None = None
     xy: bool = False
+    virtual_leader: Callable[[str, OpenRoadTrace, dict[str, tuple[float, float]]],
+                             tuple[float, float, float] | None] | None = None
 
 
 @dataclass
@@ -106,6 +129,9 @@ class OpenRoadTrace:
     plans: dict[tuple[str, int], np.ndarray] = field(default_factory=dict)
     slowest_step_s: dict[int, float] = field(default_factory=dict)
     beliefs: dict[str, list[Belief]] = field(default_factory=dict)
+    junction_slowdowns: int = 0
+    virtual_leader_steps: int = 0
+    far_leader_steps: int = 0
 
 
 def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str],
@@ -138,6 +164,15 @@ def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str]
     return now
 
 
+def approach_speed(gap_m: float, lead_speed_mps: float, limit_mps: float) -> float:
+    """The speed of the virtual leader ``FAR_GAP_M`` ahead that stands for a leader
+    ``gap_m`` ahead (module docstring): the speed from which braking at
+    ``APPROACH_DECEL_MPS2`` over the distance between them ends at the leader's speed, at most
+    the speed limit (the speed limit without a leader: ``gap_m`` infinite)."""
+    room = max(gap_m - FAR_GAP_M, 0.0)
+    return min(limit_mps, math.sqrt(lead_speed_mps ** 2 + 2.0 * APPROACH_DECEL_MPS2 * room))
+
+
 def _behind(veh: Any, vid: str, now: dict[str, tuple[float, float]],
             min_gap: dict[str, float]) -> tuple[str, np.ndarray]:
     """The id ("" for none) and [gap, speed, acceleration] of the vehicle behind ``vid``
@@ -152,36 +187,51 @@ def _behind(veh: Any, vid: str, now: dict[str, tuple[float, float]],
 @dataclass
 class _AV:
     """One AV of the run: its controller, its lagged model's acceleration state and the id
-    of the vehicle behind it at the last step ("" for none yet)."""
+    of the vehicle behind it at the last step ("" for none yet), and the speed its last
+    decision commanded for now."""
 
     follower: Follower
     accel_state_mps2: float
     behind_id: str = ""
+    commanded_mps: float = math.nan
 
 
-def _decide(veh: Any, job: Any, out: OpenRoadTrace, k: int, vid: str, av: _AV,
+def _decide(veh: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, k: int, vid: str, av: _AV,
             now: dict[str, tuple[float, float]], min_gap: dict[str, float],
             preview: LeaderPreview) -> None:
     """One AV's decision at step k (module docstring). An adaptive AV whose follower changed
     (``getFollower`` names another vehicle) restarts from its prior: a new human is behind."""
+    if now[vid][0] < av.commanded_mps - SLOWDOWN_TOL_MPS:
+        out.junction_slowdowns += 1
     s = out.series[vid]
+    limit = job.network.speed_limit_mps
     gap, lead_v = s.gap_m[-1], s.lead_speed_mps[-1]
     lead_a = 0.0
     if not math.isfinite(gap):
-        gap, lead_v = FREE_ROAD_GAP_M, job.network.speed_limit_mps
+        gap, lead_v = math.inf, limit
     elif not math.isfinite(lead_v):
-        lead_v = job.network.speed_limit_mps
+        lead_v = limit
     else:
         lead_id = veh.getLeader(vid, LEADER_SEARCH_M)[0]
         lead_a = now[lead_id][1] if lead_id in now else 0.0
+    if road.virtual_leader is not None:
+        virtual = road.virtual_leader(vid, out, now)
+        if virtual is not None and virtual[0] < gap:
+            gap, lead_v, lead_a = virtual
+            out.virtual_leader_steps += 1
+    if job.av_controller == STACKELBERG and gap > FAR_GAP_M:
+        gap, lead_v, lead_a = FAR_GAP_M, approach_speed(gap, lead_v, limit), 0.0
+        out.far_leader_steps += 1
+    elif not math.isfinite(gap):
+        gap = FREE_ROAD_GAP_M
     behind_id, behind = _behind(veh, vid, now, min_gap)
     if behind_id != av.behind_id:
         if av.behind_id and behind_id and isinstance(av.follower, AdaptiveAVFollower):
             av.follower.restart(job.av_model)
         av.behind_id = behind_id or av.behind_id
     state = np.array([gap, now[vid][0], av.accel_state_mps2])
-    av.accel_state_mps2, spent, decision = decide_and_apply(
-        veh, vid, av.follower, state, (lead_v, lead_a), behind, preview)
+    av.accel_state_mps2, spent, decision, av.commanded_mps = decide_and_apply(
+        veh, vid, av.follower, state, (lead_v, lead_a), behind, preview, by_speed=True)
     out.decision_s.append(spent)
     out.slowest_step_s[k] = max(out.slowest_step_s.get(k, 0.0), spent)
     if decision.fallback:
@@ -221,9 +271,9 @@ def run_steps(sumo: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, *, engage
             for vid in ids:
                 if road.is_av(vid):
                     if vid not in avs:
-                        veh.setSpeedMode(vid, 32)
+                        veh.setSpeedMode(vid, OPEN_ROAD_SPEED_MODE)
                         avs[vid] = _AV(make_av(job, model), now[vid][1])
-                    _decide(veh, job, out, k, vid, avs[vid], now, min_gap, preview)
+                    _decide(veh, job, road, out, k, vid, avs[vid], now, min_gap, preview)
         t0 = time.perf_counter()
         ctrl_s += t0 - t1
         sumo.simulationStep()

@@ -155,3 +155,35 @@ def test_adaptive_avs_on_the_merge(tmp_path: Path) -> None:
         prior = d["beliefs"][0]
         restarted += any(all(b[k] == prior[k] for k in keys) for b in d["beliefs"][1:])
     assert restarted >= 1          # seed 0: three AVs got a ramp vehicle in behind them
+
+
+def test_merge_virtual_leader_by_hand() -> None:
+    """A ramp vehicle 40 m before the merge node is, to an AV 50 m before it, a leader 10 m
+    ahead (gap 5 m: minus its length); one 60 m before the node is behind the AV; one already
+    on downstream is SUMO's to find; an AV farther than MERGE_VIEW_M sees none."""
+    from socialav.pipeline.sumo.merge_control import MERGE_VIEW_M, merge_virtual_leader
+    from socialav.pipeline.sumo.open_road import OpenRoadTrace, VehicleSeries
+
+    net = MergeNetwork(net_file=Path("x"), additional_file=Path("y"), settings=MergeSettings(),
+                       lane_lengths_m={"highway_0": 590.0, "ramp_0": 190.0,
+                                       "downstream_0": 400.0, ":merge_0_0": 2.0})
+    node = 590.0
+
+    def trace(positions: dict[str, float]) -> OpenRoadTrace:
+        out = OpenRoadTrace()
+        for vid, p in positions.items():
+            out.series[vid] = VehicleSeries(position_m=[p])
+        return out
+
+    now = {"av0001": (20.0, 0.0), "rp0002": (12.0, 0.5), "rp0003": (15.0, 0.0),
+           "rp0004": (18.0, 0.0)}
+    leader = merge_virtual_leader(net)
+    got = leader("av0001", trace({"av0001": node - 50, "rp0002": -40.0, "rp0003": -60.0,
+                                  "rp0004": node + 2.0 + 10.0}), now)
+    assert got == pytest.approx((5.0, 12.0, 0.5))
+    assert leader("av0001", trace({"av0001": node - MERGE_VIEW_M - 1, "rp0002": -40.0}),
+                  now) is None
+    assert leader("av0001", trace({"av0001": node - 50, "rp0003": -60.0}), now) is None
+    # overlapping in the mapping: the least gap, so the AV brakes for it
+    assert leader("av0001", trace({"av0001": node - 50, "rp0002": -48.0}),
+                  now) == pytest.approx((0.1, 12.0, 0.5))
