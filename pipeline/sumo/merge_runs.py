@@ -20,7 +20,8 @@ the entrances were blocked) and ``av_share_inserted`` (the AVs' share of the ins
 vehicles); ``virtual_leader_steps`` (AV steps that followed a merging vehicle mapped onto the
 highway, ``merge_control``) and ``junction_slowdowns`` (AV steps SUMO's right of way held below
 the command, ``open_road``), ``far_leader_steps`` (Stackelberg AV steps behind the far
-leader's stand-in, ``open_road``); collisions and teleports as on the ring. Per vehicle
+leader's stand-in, ``open_road``), ``emergency_brakes`` (AV steps the emergency brake
+overrode, ``open_road``); collisions and teleports as on the ring. Per vehicle
 (``vehicles``): the studies' metrics of every vehicle with at least ``MIN_SAMPLES`` samples
 after the warm-up.
 """
@@ -133,6 +134,7 @@ def merge_figures(trace: MergeTrace, x_det: float | None, steps: int, k0: int,
         "virtual_leader_steps": trace.virtual_leader_steps,
         "junction_slowdowns": trace.junction_slowdowns,
         "far_leader_steps": trace.far_leader_steps,
+        "emergency_brakes": trace.emergency_brakes,
         "av_share_inserted": n_av / trace.inserted if trace.inserted else 0.0,
         "sumo_fuel_l_per_100km": (sumo_fuel_l * 1e5 / all_distance if all_distance >= 1.0
                                   else None),

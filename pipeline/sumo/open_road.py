@@ -28,9 +28,14 @@ checks alone the AV drove into it (measured: 5 AV collisions in the 18 Stackelbe
 ``bench/sumo_merge.py``, all at the merge point, the AV the collider, with speed mode 32 and
 with 8). A road may therefore name a virtual leader (``OpenRoad.virtual_leader``, the merge's in
 ``merge_control``): where it is closer than SUMO's leader, the AV follows it (counted:
-``virtual_leader_steps``). An adaptive AV (``--adapt``) learns the vehicle behind it online and
-starts again from its prior whenever another vehicle takes that place (a vehicle merging in
-between, the follower turning off).
+``virtual_leader_steps``). Last, an emergency brake: where the commanded speed would bring an AV
+within ``EMERGENCY_GAP_M`` of its real leader in one step (that leader's speed held), the AV's
+speed is set to the fastest that does not (``emergency_speed``), past its controller's
+deceleration bound (counted: ``emergency_brakes``). SUMO's humans brake harder than the AV's a
+>= -3 m/s^2 (Table I): behind a stop in the merge's queue a Stackelberg AV rear-ended one (1 of
+21 runs of ``bench/sumo_merge.py``, share 0.1, pi/4, seed 0, at 3.3 m/s). An adaptive AV
+(``--adapt``) learns the vehicle behind it online and starts again from its prior whenever
+another vehicle takes that place (a vehicle merging in between, the follower turning off).
 """
 
 from __future__ import annotations
@@ -47,11 +52,19 @@ from ...controllers.followers import Follower
 from ...controllers.model import LongitudinalModel
 from ...irl.adaptive import AdaptiveAVFollower
 from ...irl.online import Belief
-from .control import LEADER_SEARCH_M, STACKELBERG, LeaderPreview, decide_and_apply, make_av
+from .control import (
+    DT_S,
+    LEADER_SEARCH_M,
+    STACKELBERG,
+    LeaderPreview,
+    decide_and_apply,
+    make_av,
+)
 
 FREE_ROAD_GAP_M = 250.0
 FAR_GAP_M = 40.0                # the Stackelberg AV's view (its plans keep gaps <= 45 m)
 APPROACH_DECEL_MPS2 = 2.0       # the far leader's approach: brake at this to its speed
+EMERGENCY_GAP_M = 0.5           # the emergency brake keeps at least this to the real leader
 OPEN_ROAD_SPEED_MODE = 8        # SUMO's checks off, but the right of way at junctions
 SLOWDOWN_TOL_MPS = 0.05
 
@@ -132,6 +145,7 @@ class OpenRoadTrace:
     junction_slowdowns: int = 0
     virtual_leader_steps: int = 0
     far_leader_steps: int = 0
+    emergency_brakes: int = 0
 
 
 def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str],
@@ -162,6 +176,12 @@ def _sample(veh: Any, road: OpenRoad, out: OpenRoadTrace, k: int, ids: list[str]
             s.xy_m.append(veh.getPosition(vid))
             s.heading_deg.append(veh.getAngle(vid))
     return now
+
+
+def emergency_speed(gap_m: float, lead_speed_mps: float) -> float:
+    """The fastest speed [m/s] for the next step that keeps at least ``EMERGENCY_GAP_M`` to a
+    leader ``gap_m`` ahead holding ``lead_speed_mps`` (module docstring)."""
+    return max(0.0, lead_speed_mps + (gap_m - EMERGENCY_GAP_M) / DT_S)
 
 
 def approach_speed(gap_m: float, lead_speed_mps: float, limit_mps: float) -> float:
@@ -232,6 +252,14 @@ def _decide(veh: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, k: int, vid:
     state = np.array([gap, now[vid][0], av.accel_state_mps2])
     av.accel_state_mps2, spent, decision, av.commanded_mps = decide_and_apply(
         veh, vid, av.follower, state, (lead_v, lead_a), behind, preview, by_speed=True)
+    real_gap, real_v = s.gap_m[-1], s.lead_speed_mps[-1]
+    if math.isfinite(real_gap) and math.isfinite(real_v):
+        v_safe = emergency_speed(real_gap, real_v)
+        if v_safe < av.commanded_mps:
+            veh.setSpeed(vid, v_safe)
+            av.accel_state_mps2 = (v_safe - float(now[vid][0])) / DT_S
+            av.commanded_mps = v_safe
+            out.emergency_brakes += 1
     out.decision_s.append(spent)
     out.slowest_step_s[k] = max(out.slowest_step_s.get(k, 0.0), spent)
     if decision.fallback:
