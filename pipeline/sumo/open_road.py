@@ -50,6 +50,7 @@ import numpy as np
 
 from ...controllers.followers import Follower
 from ...controllers.model import LongitudinalModel
+from ...controllers.params import AVParams
 from ...irl.adaptive import AdaptiveAVFollower
 from ...irl.online import Belief
 from .control import (
@@ -257,7 +258,11 @@ def _decide(veh: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, k: int, vid:
         v_safe = emergency_speed(real_gap, real_v)
         if v_safe < av.commanded_mps:
             veh.setSpeed(vid, v_safe)
-            av.accel_state_mps2 = (v_safe - float(now[vid][0])) / DT_S
+            # the lagged model's acceleration state, within the AV's bounds (Table I): the
+            # controller is not given a state it could never be in
+            limits = AVParams()
+            av.accel_state_mps2 = min(max((v_safe - float(now[vid][0])) / DT_S,
+                                          limits.accel_min_mps2), limits.accel_max_mps2)
             av.commanded_mps = v_safe
             out.emergency_brakes += 1
     out.decision_s.append(spent)
