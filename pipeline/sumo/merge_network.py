@@ -30,14 +30,13 @@ distance still to go to the merge node).
 from __future__ import annotations
 
 import math
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
-from .network import NETCONVERT_TIMEOUT_S, lane_lengths, netconvert_path
+from .network import lane_lengths, netconvert
 
 HIGHWAY, RAMP, DOWNSTREAM = "highway", "ramp", "downstream"
 DETECTOR_ID = "det"
@@ -157,19 +156,7 @@ def _merge_xml(s: MergeSettings) -> tuple[str, str]:
 def build_merge(folder: Path, settings: MergeSettings) -> MergeNetwork:
     """The merge of ``settings``, written into ``folder`` with netconvert, and its detector."""
     settings.check()
-    folder.mkdir(parents=True, exist_ok=True)
-    nodes, edges = _merge_xml(settings)
-    (folder / "merge.nod.xml").write_text(nodes)
-    (folder / "merge.edg.xml").write_text(edges)
-    net = folder / "merge.net.xml"
-    cmd = [str(netconvert_path()), "--node-files", str(folder / "merge.nod.xml"),
-           "--edge-files", str(folder / "merge.edg.xml"), "--output-file", str(net),
-           "--no-turnarounds", "true", "--no-warnings", "true"]
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=NETCONVERT_TIMEOUT_S,
-                          check=False)
-    if done.returncode != 0 or not net.exists():
-        tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
-        raise RuntimeError(f"netconvert failed ({done.returncode}): {tail[0]}")
+    net = netconvert(folder, "merge", *_merge_xml(settings))
     additional = folder / "merge.add.xml"
     additional.write_text(
         f'<additional>\n  <inductionLoop id="{DETECTOR_ID}" lane="{DOWNSTREAM}_0" '

@@ -112,24 +112,31 @@ def lane_lengths(net_file: Path) -> dict[str, float]:
             for edge in root.iter("edge") for lane in edge.iter("lane")}
 
 
-def build_ring(folder: Path, length_m: float, speed_limit_mps: float) -> RingNetwork:
-    """The one-lane ring of nominal length ``length_m`` [m] and speed limit
-    ``speed_limit_mps`` [m/s], written into ``folder`` with netconvert (module docstring)."""
-    if not (math.isfinite(length_m) and length_m >= 50.0):
-        raise InputError(f"--ring-length-m must be at least 50 m, got {length_m!r}")
+def netconvert(folder: Path, stem: str, nodes: str, edges: str) -> Path:
+    """``folder / STEM.net.xml`` built by netconvert from plain node and edge XML (written
+    beside it as ``STEM.nod.xml`` and ``STEM.edg.xml``); RuntimeError with netconvert's last
+    line when it fails."""
     folder.mkdir(parents=True, exist_ok=True)
-    nodes, edges = _ring_xml(length_m, speed_limit_mps)
-    (folder / "ring.nod.xml").write_text(nodes)
-    (folder / "ring.edg.xml").write_text(edges)
-    net = folder / "ring.net.xml"
-    cmd = [str(netconvert_path()), "--node-files", str(folder / "ring.nod.xml"),
-           "--edge-files", str(folder / "ring.edg.xml"), "--output-file", str(net),
+    (folder / f"{stem}.nod.xml").write_text(nodes)
+    (folder / f"{stem}.edg.xml").write_text(edges)
+    net = folder / f"{stem}.net.xml"
+    cmd = [str(netconvert_path()), "--node-files", str(folder / f"{stem}.nod.xml"),
+           "--edge-files", str(folder / f"{stem}.edg.xml"), "--output-file", str(net),
            "--no-turnarounds", "true", "--no-warnings", "true"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=NETCONVERT_TIMEOUT_S,
                           check=False)
     if done.returncode != 0 or not net.exists():
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
         raise RuntimeError(f"netconvert failed ({done.returncode}): {tail[0]}")
+    return net
+
+
+def build_ring(folder: Path, length_m: float, speed_limit_mps: float) -> RingNetwork:
+    """The one-lane ring of nominal length ``length_m`` [m] and speed limit
+    ``speed_limit_mps`` [m/s], written into ``folder`` with netconvert (module docstring)."""
+    if not (math.isfinite(length_m) and length_m >= 50.0):
+        raise InputError(f"--ring-length-m must be at least 50 m, got {length_m!r}")
+    net = netconvert(folder, "ring", *_ring_xml(length_m, speed_limit_mps))
     lanes = lane_lengths(net)
     edge_lengths = tuple(lanes[f"{e}_0"] for e in RING_EDGES)
     return RingNetwork(net_file=net, nominal_length_m=float(length_m),

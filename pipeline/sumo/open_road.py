@@ -65,6 +65,7 @@ from .control import (
 FREE_ROAD_GAP_M = 250.0
 FAR_GAP_M = 40.0                # the Stackelberg AV's view (its plans keep gaps <= 45 m)
 APPROACH_DECEL_MPS2 = 2.0       # the far leader's approach: brake at this to its speed
+AV_LIMITS = AVParams()          # the AV's acceleration bounds (Table I)
 EMERGENCY_GAP_M = 0.5           # the emergency brake keeps at least this to the real leader
 OPEN_ROAD_SPEED_MODE = 8        # SUMO's checks off, but the right of way at junctions
 SLOWDOWN_TOL_MPS = 0.05
@@ -260,9 +261,8 @@ def _decide(veh: Any, job: Any, road: OpenRoad, out: OpenRoadTrace, k: int, vid:
             veh.setSpeed(vid, v_safe)
             # the lagged model's acceleration state, within the AV's bounds (Table I): the
             # controller is not given a state it could never be in
-            limits = AVParams()
             av.accel_state_mps2 = min(max((v_safe - float(now[vid][0])) / DT_S,
-                                          limits.accel_min_mps2), limits.accel_max_mps2)
+                                          AV_LIMITS.accel_min_mps2), AV_LIMITS.accel_max_mps2)
             av.commanded_mps = v_safe
             out.emergency_brakes += 1
     out.decision_s.append(spent)

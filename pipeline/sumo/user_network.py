@@ -32,6 +32,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ...controllers.model import LongitudinalModel
 from ...controllers.params import HumanModel
 from ..errors import InputError
@@ -133,8 +135,6 @@ class _AVPicker:
     """The AVs among the inserted vehicles (module docstring)."""
 
     def __init__(self, share: float, seed: int) -> None:
-        import numpy as np
-
         self.share = share
         self.offset = float(np.random.default_rng([seed, 32]).uniform())
         self.count = 0
