@@ -1,10 +1,10 @@
-"""``fig_sumo_time_space.png``: the time-space diagram of a SUMO sweep, one panel per (network,
-AV share, controller, phi) of the SUMO table, each the row's first seed: every vehicle's
-position along the road (metres; the ring's from the start of its first edge, wrapping at
-its length; the merge's along the main line, the ramp's vehicles below zero until they
-merge) against time, coloured by speed on one shared scale; the AVs' trajectories drawn
-over them in black. Dots, once a second (the stored ``run_steps``), so a wave shows as a
-band of low speed moving against the traffic.
+"""``fig_sumo_time_space.png``: the time-space diagram of a SUMO sweep, one panel per (network, AV
+share, controller, phi) of the SUMO table, each the row's first seed: every vehicle's position
+along the road (metres; the ring's from the start of its first edge, wrapping at its length; the
+merge's along the main line, the ramp's vehicles below zero until they merge) against time,
+coloured by speed on one shared scale; the AVs' samples with a black halo (their speed colour
+kept, so a sweep of only AVs still shows its waves). Dots, once a second (the stored
+``run_steps``), so a wave shows as a band of low speed moving against the traffic.
 """
 
 from __future__ import annotations
@@ -56,13 +56,13 @@ def time_space_figure(store: ReportStore, sweep_id: str, out_dir: Path
                              squeeze=False, sharex=True, layout="constrained")
     points = None
     for ax, (r, steps) in zip(axes.flat, shown, strict=False):
+        avs = steps[steps["vehicle"].astype(str).str.startswith("av")]
+        if len(avs):       # a black halo under each AV sample, its speed colour kept on top
+            ax.scatter(avs["t_s"], avs["position_m"], color="black", s=6.0, linewidths=0,
+                       rasterized=True, label="AV")
         points = ax.scatter(steps["t_s"], steps["position_m"], c=steps["speed_mps"], s=1.5,
                             cmap="viridis", vmin=0.0, vmax=max(v_max, 1.0), linewidths=0,
                             rasterized=True)
-        avs = steps[steps["vehicle"].astype(str).str.startswith("av")]
-        if len(avs):
-            ax.scatter(avs["t_s"], avs["position_m"], color="black", s=1.0, linewidths=0,
-                       rasterized=True, label="AV")
         controller = str(r["av_controller"])
         phi = phi_text(controller, float(r["svo"]))
         ax.set_title(f"sumo:{r['network']}, AV share {float(r['av_share']):.3f}: {controller}"
@@ -77,7 +77,7 @@ def time_space_figure(store: ReportStore, sweep_id: str, out_dir: Path
     if points is not None:
         fig.colorbar(points, ax=axes.ravel().tolist(), label="speed (m/s)", shrink=0.8)
     more = "" if len(panels) <= MAX_PANELS else f" (first {MAX_PANELS} of {len(panels)} rows)"
-    fig.suptitle(f"Time-space diagram, AVs in black{more}", fontsize=11)
+    fig.suptitle(f"Time-space diagram, AVs haloed in black{more}", fontsize=11)
     path = out_dir / TIME_SPACE_FIGURE
     fig.savefig(path, dpi=110)
     plt.close(fig)
