@@ -5,12 +5,14 @@ gradient-based second stage from the max-entropy fit, stored as a second fit who
 ``irl_fits.method`` is the token; ``--refine`` (the older Nelder-Mead stage, irl.refine) is
 superseded by ``--method trajectory`` and kept as it was. Instead of storing a fit, ``--cv K``
 cross-validates the recipe with folds by driver, ``--per-driver`` fits each event's driver on
-its first half and scores it on its second, ``--bootstrap B`` gives bootstrap intervals of the
+its first half and scores it on its second (``--prior-log-sd`` / ``--prior-ds-sd`` the
+widths of its MAP prior), ``--bootstrap B`` gives bootstrap intervals of the
 fitted parameters (pipeline.validation_fits).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -134,6 +136,18 @@ def _table(report: FitIRLReport) -> Table:
     return table
 
 
+def _check_priors(per_driver: bool, log_sd: float | None, ds_sd: float | None) -> None:
+    """The per-driver prior's widths: --per-driver's only, each a positive finite number."""
+    given = [n for n, v in (("--prior-log-sd", log_sd), ("--prior-ds-sd", ds_sd))
+             if v is not None]
+    if given and not per_driver:
+        raise InputError(f"{' and '.join(given)}: the prior of the per-driver study "
+                         "(--per-driver) only")
+    for name, value in (("--prior-log-sd", log_sd), ("--prior-ds-sd", ds_sd)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise InputError(f"{name} must be a positive number, got {value}")
+
+
 def register(app: typer.Typer) -> None:
     @app.command("fit-irl")
     def fit_irl_command(
@@ -193,7 +207,19 @@ def register(app: typer.Typer) -> None:
             help="Fit each event's driver on its first half (alone, and MAP with the pooled "
                  "fit as prior) and an IDM likewise; score on the second halves (stores no "
                  "fit; --fit-steps / --fit-evals cap the fits, --max-replay-steps the "
-                 "second halves' replays)."
+                 "second halves' replays, --prior-log-sd / --prior-ds-sd set the prior)."
+        ),
+        prior_log_sd: float | None = typer.Option(
+            None, "--prior-log-sd",
+            help="--per-driver: the MAP prior's standard deviation on log w_ds, log w_rs, "
+                 "log w_rd, log tau_H and the log factor on the driver's speed [-] (default "
+                 f"{PerDriverOptions().prior_log_sd}); smaller keeps each driver nearer the "
+                 "pooled fit."
+        ),
+        prior_ds_sd: float | None = typer.Option(
+            None, "--prior-ds-sd",
+            help="--per-driver: the MAP prior's standard deviation on d_s [m] (default "
+                 f"{PerDriverOptions().prior_ds_sd_m})."
         ),
         bootstrap: int | None = typer.Option(
             None, "--bootstrap",
@@ -256,6 +282,7 @@ def register(app: typer.Typer) -> None:
             if len(studies) > 1:
                 raise InputError(f"choose one of --cv, --per-driver, --bootstrap (got "
                                  f"{' and '.join(studies)})")
+            _check_priors(per_driver, prior_log_sd, prior_ds_sd)
             if seed != 0 and bootstrap is None:
                 raise InputError("--seed is the seed of --bootstrap only")
             check_int32(bootstrap, "--bootstrap")
@@ -285,7 +312,9 @@ def register(app: typer.Typer) -> None:
                     drivers = PerDriverOptions(
                         fit_steps=fit_steps or PerDriverOptions().fit_steps,
                         max_nfev=fit_evals or PerDriverOptions().max_nfev,
-                        eval_steps=max_replay_steps)
+                        eval_steps=max_replay_steps,
+                        prior_log_sd=prior_log_sd or PerDriverOptions().prior_log_sd,
+                        prior_ds_sd_m=prior_ds_sd or PerDriverOptions().prior_ds_sd_m)
                 except ValueError as exc:
                     raise InputError(str(exc)) from exc
                 study = per_driver_irl(db, tau_h_s=tau_h, ds_m=ds, events_where=events,

@@ -66,6 +66,30 @@ def test_per_driver_json_and_table(db: Path) -> None:
     assert _n_fits(db) == 0
 
 
+def test_per_driver_prior_widths_reach_the_map_fit(db: Path) -> None:
+    """A prior this tight holds every driver's MAP fit at the pooled fit; the default lets
+    it move (so the widths given on the command line are the ones the fit used)."""
+    args = ["--db", str(db), "--per-driver", "--events", "event_id <= 2", "--fit-steps", "60",
+            "--fit-evals", "2", "--max-replay-steps", "20", "--workers", "1", "--json"]
+
+    def map_moves(extra: list[str]) -> tuple[dict[str, object], list[float]]:
+        code, out, err = _run([*args, *extra])
+        assert code == 0, err
+        doc = json.loads(out)
+        p = doc["pooled_fit"]
+        moves = [max(abs(e["map"]["tau_h_s"] / p["tau_h_s"] - 1),
+                     abs(e["map"]["ds_m"] - p["ds_m"]),
+                     *(abs(e["map"]["weights"][k] / p["weights"][k] - 1)
+                       for k in p["weights"])) for e in doc["per_event"]]
+        return doc["options"], moves
+
+    options, tight = map_moves(["--prior-log-sd", "1e-6", "--prior-ds-sd", "1e-6"])
+    assert options["prior_log_sd"] == 1e-6 and options["prior_ds_sd_m"] == 1e-6
+    assert max(tight) < 1e-4
+    _, loose = map_moves([])
+    assert max(loose) > 1e-2
+
+
 def test_bootstrap_intervals_are_seeded_and_hold_the_spread(db: Path) -> None:
     a = bootstrap_irl(db, 3, seed=1, events_where=FEW)
     b = bootstrap_irl(db, 3, seed=1, events_where=FEW)
@@ -101,6 +125,10 @@ def test_bootstrap_cli(db: Path) -> None:
     (["--bootstrap", "1"], "--bootstrap needs B >= 2"),
     (["--seed", "4"], "--seed is the seed of --bootstrap only"),
     (["--per-driver", "--preview", "constant-speed"], "perfect preview"),
+    (["--prior-log-sd", "0.5"], "--prior-log-sd: the prior of the per-driver study"),
+    (["--cv", "3", "--prior-ds-sd", "2"], "--prior-ds-sd: the prior of the per-driver"),
+    (["--per-driver", "--prior-ds-sd", "-1"], "--prior-ds-sd must be a positive number"),
+    (["--per-driver", "--prior-log-sd", "nan"], "--prior-log-sd must be a positive number"),
 ])
 def test_bad_study_options_exit_2(db: Path, args: list[str], message: str) -> None:
     code, _, err = _run(["--db", str(db), "--events", FEW, *args])
