@@ -45,6 +45,7 @@ from ..pieces import BestResponsePieces
 from .certifier import Certifier
 from .cost import BilevelCost, bilevel_objective
 from .records import ControllerStats, WarmStart
+from .relaxation import relaxed_params
 from .search import PieceSearch, StepContext
 from .settings import StackelbergSettings
 from .starts import StartSchedule, best_plan, stale
@@ -68,25 +69,6 @@ class StepClock:
 
     def cpu_elapsed_s(self) -> float:
         return time.thread_time() - self.cpu_s
-
-
-def relaxed_gap(current_m: float, observed_gap_m: float, settings: StackelbergSettings
-                ) -> float | None:
-    """The d_s to plan with when the human keeps a smaller gap than the current one, else
-    None: a model consistent with what is observed. Below d_s the human's hard gap rows would
-    be met only by absurd braking, so every predicted best response would be that braking,
-    not the human. Once the observed gap is more than ``relax_tolerance_m`` below d_s, d_s
-    becomes the largest multiple of ``relax_step_m`` at least ``relax_margin_m`` below the
-    gap (never below ``relax_floor_m``). d_s only falls within a run; ``reset`` restores the
-    believed one."""
-    s = settings
-    if not s.relax_standstill_gap or observed_gap_m >= current_m - s.relax_tolerance_m:
-        return None
-    step = s.relax_step_m
-    # the 1e-9 keeps an exact multiple (2.98 / 0.01) from rounding down a step
-    relaxed = max(round(float(np.floor((observed_gap_m - s.relax_margin_m) / step + 1e-9))
-                        * step, 9), s.relax_floor_m)
-    return relaxed if relaxed < current_m else None
 
 
 def validated_inputs(av_state: np.ndarray, human_state: np.ndarray, pv_speed: np.ndarray,
@@ -181,6 +163,7 @@ class StackelbergController:
                                  factor=solver == "cvxpy", cache_size=settings.hessian_cache)
         self.stats = ControllerStats()
         self.believed_ds_m = float(standstill_gap_m)
+        self.believed_params = self.human_params
         self._build_human_side(self.human_params)
         self.schedule = StartSchedule(settings)
         self.warm = WarmStart()
@@ -198,13 +181,16 @@ class StackelbergController:
         self.search = PieceSearch(self.avqp, self.costs, self.pieces, self.backend, self.cert,
                                   self.egoistic, self.model, self.settings, self.stats)
 
-    def _relax_standstill_gap(self, observed_gap_m: float) -> None:
-        """The believed d_s relaxed to a closer human's observed gap (``relaxed_gap``)."""
-        relaxed = relaxed_gap(self.human_params.standstill_gap_m, observed_gap_m,
-                              self.settings)
+    def _relax_model(self, human_state: np.ndarray) -> None:
+        """The believed d_s and v_max relaxed to what the human is observed doing
+        (``relaxation``)."""
+        relaxed = relaxed_params(self.human_params, human_state, self.model.params.rho_s,
+                                 self.settings)
         if relaxed is not None:
-            self._build_human_side(replace(self.human_params, standstill_gap_m=relaxed))
-            self.stats.relaxations += 1
+            params, gaps, speeds = relaxed
+            self._build_human_side(params)
+            self.stats.relaxations += gaps
+            self.stats.speed_relaxations += speeds
 
     from_human = staticmethod(from_human)
 
@@ -230,15 +216,14 @@ class StackelbergController:
         return self.stats.certificates
 
     def reset(self) -> None:
-        """Forget every warm start, the starts' cadence, the counters and a relaxed d_s: the
-        controller then plans as a fresh one."""
+        """Forget every warm start, the starts' cadence, the counters and a relaxed d_s or
+        v_max: the controller then plans as a fresh one."""
         self.warm = WarmStart()
         self.schedule.reset()
         self.stats.reset()
         self.backend.reset()
-        if self.human_params.standstill_gap_m != self.believed_ds_m:
-            self._build_human_side(replace(self.human_params,
-                                           standstill_gap_m=self.believed_ds_m))
+        if self.human_params != self.believed_params:
+            self._build_human_side(self.believed_params)
         self.human.reset()
 
     def bilevel_cost(self, av_x0: np.ndarray, pv_speed: np.ndarray, u_av: np.ndarray,
@@ -271,7 +256,7 @@ class StackelbergController:
         """
         clock = StepClock.start()
         av_x0, h_x0, pv = validated_inputs(av_state, human_state, pv_speed, self.model.horizon)
-        self._relax_standstill_gap(float(h_x0[0]))
+        self._relax_model(h_x0)
         if self.settings.limit_blas_threads:
             with _BLAS.limit(limits=1, user_api="blas"):
                 return self._plan(av_x0, h_x0, pv, clock)

@@ -118,6 +118,7 @@ class ControllerStats:
     plans: int = 0
     rejected_walks: int = 0
     relaxations: int = 0        # times the believed d_s was relaxed to the observed gap
+    speed_relaxations: int = 0  # times the believed v_max was relaxed to the observed speed
     stale_starts: int = 0       # warm starts dropped because the state jumped
     certificates: dict[str, int] = field(
         default_factory=lambda: {"kkt": 0, "re-solve": 0})
@@ -127,5 +128,6 @@ class ControllerStats:
         self.plans = 0
         self.rejected_walks = 0
         self.relaxations = 0
+        self.speed_relaxations = 0
         self.stale_starts = 0
         self.certificates.update({"kkt": 0, "re-solve": 0})

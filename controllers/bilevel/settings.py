@@ -67,6 +67,14 @@ class StackelbergSettings:
     """m: the relaxed d_s lies at least this far below the observed gap."""
     relax_floor_m: float = 0.5
     """m: the relaxed d_s never goes below this."""
+    relax_speed_bound: bool = True
+    """Relax the believed v_max when the human drives faster (``relaxation``)."""
+    relax_speed_tolerance_mps: float = 0.01
+    """m/s: an observed speed this far above the believed v_max triggers the relaxation."""
+    relax_speed_step_mps: float = 0.5
+    """m/s: the relaxed v_max is a multiple of this (a rebuild every 0.5 m/s, not a step)."""
+    relax_speed_margin_mps: float = 0.1
+    """m/s: the relaxed v_max lies at least this far above the human's coasting speed."""
     stale_gap_m: float = 2.0
     """m: an observed gap this far from the one the last plan predicted is a jump (the warm
     start is dropped)."""

@@ -107,8 +107,10 @@ class RunResult:
                                else 0),
             "rejected_walks": self.extra.get("rejected_walks"),
             # the d_s the AV planned with at the end: below the believed one where HV0 kept
-            # a smaller gap (the relaxed model, ``controllers.bilevel.controller.relaxed_gap``)
+            # a smaller gap (the relaxed model, ``controllers.bilevel.relaxation.relaxed_gap``)
             "planned_ds_m": self.extra.get("planned_ds_m"),
+            # likewise v_max, above the believed one where HV0 drove faster
+            "planned_speed_bound_mps": self.extra.get("planned_speed_bound_mps"),
             "backend": self.config.solver,
             **_prediction_stats(self.trace.prediction_error if behind else nothing),
         }

@@ -60,8 +60,14 @@ def run_scenario(scenario: Scenario, config: RunConfig, *, keep_plans: bool = Fa
                 if chain.planner is not None and chain.adaptive is None else None)
     planner = chain.current_planner()
     planned_ds = planner.human_model.ds_m if planner is not None else None
+    # v_max the AV planned with at the end and the one it believed (above it where HV0 drove
+    # faster: ``controllers.bilevel.relaxation``)
+    bounds = ((planner.human_params.speed_limit_mps, planner.believed_params.speed_limit_mps)
+              if planner is not None else (None, None))
     return RunResult(run_id=run_id if run_id is not None else uuid.uuid4().hex[:12],
                      scenario=scenario.name, config=config,
                      speed_limit_mps=v_l, trace=trace, metrics=metrics, wall_s=wall_s,
                      beliefs=beliefs, extra={"rejected_walks": rejected,
-                                             "planned_ds_m": planned_ds})
+                                             "planned_ds_m": planned_ds,
+                                             "planned_speed_bound_mps": bounds[0],
+                                             "believed_speed_bound_mps": bounds[1]})

@@ -38,11 +38,20 @@ def av_controller(result: RunResult) -> str:
     return result.config.av_controller
 
 
-def _relaxed_note(planned_ds_m: float | None, believed_ds_m: float) -> str:
-    """The d_s the AV planned with at the end, where HV0 kept a smaller gap than believed."""
-    if planned_ds_m is None or planned_ds_m >= believed_ds_m:
-        return ""
-    return f" (planned with d_s {_fmt(planned_ds_m)} m by the end: HV0 kept a smaller gap)"
+def _relaxed_note(planned_ds_m: float | None, believed_ds_m: float,
+                  planned_bound_mps: float | None = None,
+                  believed_bound_mps: float | None = None) -> str:
+    """The d_s and v_max the AV planned with at the end, where HV0 kept a smaller gap or drove
+    faster than believed (``controllers.bilevel.relaxation``)."""
+    notes = []
+    if planned_ds_m is not None and planned_ds_m < believed_ds_m:
+        notes.append(f"planned with d_s {_fmt(planned_ds_m)} m by the end: HV0 kept a smaller "
+                     f"gap")
+    if planned_bound_mps is not None and believed_bound_mps is not None and \
+            planned_bound_mps > believed_bound_mps:
+        notes.append(f"planned with v_max {_fmt(planned_bound_mps)} m/s by the end, believed "
+                     f"{_fmt(believed_bound_mps)}: HV0 drove faster")
+    return f" ({'; '.join(notes)})" if notes else ""
 
 
 def _study_values(vehicle: Any) -> dict[str, Any] | None:
@@ -130,7 +139,9 @@ def metadata_markdown(result: RunResult) -> str:
         f"- weights: acceleration {_fmt(w.acceleration)}, desired_speed "
         f"{_fmt(w.desired_speed)}, relative_speed {_fmt(w.relative_speed)}, relative_distance "
         f"{_fmt(w.relative_distance)}; tau_H {_fmt(c.human.tau_h_s)} s, d_s {_fmt(c.human.ds_m)} m"
-        + (_relaxed_note(result.extra.get("planned_ds_m"), c.human.ds_m) if stackelberg else ""),
+        + (_relaxed_note(result.extra.get("planned_ds_m"), c.human.ds_m,
+                         result.extra.get("planned_speed_bound_mps"),
+                         result.extra.get("believed_speed_bound_mps")) if stackelberg else ""),
         f"- platoon ({len(vehicle_names(result))} vehicles, front to back): "
         + ", ".join(vehicle_names(result)),
         f"- speed limit {result.speed_limit_mps:.2f} m/s; {tr.n_steps} steps "

@@ -79,7 +79,7 @@ def test_hv0_idm_runs_collision_free_over_stop_and_go(tmp_path: Path) -> None:
 def test_a_human_closer_than_the_believed_d_s_does_not_freeze_the_av() -> None:
     """HV0's true d_s is 3 m, the AV believes 5 m: with the believed model every best response
     would be soft and the piece search would fail; the AV relaxes its d_s to the observed gap
-    (``controllers.bilevel.controller.relaxed_gap``), follows the PV out of the stop and
+    (``controllers.bilevel.relaxation.relaxed_gap``), follows the PV out of the stop and
     takes no fallback. (The ladder's own cap, at most 0.5 s of the previous plan shifted, is
     tested with the relaxation off in tests/controllers/test_relaxed_model.py.)"""
     run = run_sweep(Path("unused.duckdb"), scenarios=_urban(), svo=[math.pi / 4], record=False,
