@@ -145,3 +145,20 @@ def test_the_run_says_which_d_s_the_av_planned_with() -> None:
                      record=False, store=False, workers=1, av_model="default").runs[0]
     assert same.solver_stats()["planned_ds_m"] == 5.0
     assert "planned with d_s" not in metadata_markdown(same)
+    # neither HV0 drives over the believed speed bound: v_max stays the believed one
+    for run in (runs[0], same):
+        assert run.solver_stats()["planned_speed_bound_mps"] == run.extra[
+            "believed_speed_bound_mps"] == pytest.approx(run.speed_limit_mps)
+        assert "planned with v_max" not in metadata_markdown(run)
+
+
+def test_the_recording_note_names_a_relaxed_speed_bound() -> None:
+    """A v_max relaxed above the believed one is named with both values; a d_s below the
+    believed one too; neither when nothing moved."""
+    from socialav.pipeline.recording.meta import _relaxed_note
+
+    assert _relaxed_note(5.0, 5.0, 20.0, 20.0) == ""
+    note = _relaxed_note(5.0, 5.0, 22.5, 20.0)
+    assert "v_max 22.5 m/s" in note and "believed 20" in note and "d_s" not in note
+    both = _relaxed_note(2.98, 5.0, 21.0, 20.0)
+    assert "d_s 2.98 m" in both and "v_max 21 m/s" in both
