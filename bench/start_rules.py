@@ -17,7 +17,11 @@ train-split leaders and random seeds 100-105 (``--steps`` caps each profile, def
 
 Printed per variant: CPU ms per step (median over all steps, the worst profile's median and
 p99), piece QPs per step (mean), and the cost against the default: share of steps worse by
-more than 1e-4 and by more than 1e-3 relative, the mean relative difference, the worst.
+more than 1e-4 and by more than 1e-3 relative, the mean relative difference, the worst, the
+share better by more than 1e-4; and the median over the profiles of the profile's p99 over
+the default's (``p99/def``; timings are of one run each, so only large ratios are firm); the
+p99 and p99.9 of the piece QPs a step over all steps (deterministic, what the slow steps'
+time follows).
 """
 
 from __future__ import annotations
@@ -126,7 +130,7 @@ def main() -> None:
           f"phi = pi/4, one BLAS thread; cost difference relative to 1 + |default's cost|")
     print(f"{'variant':24s} {'cpu med':>7s} {'worst med':>9s} {'worst p99':>9s} "
           f"{'QPs':>5s}  {'>1e-4':>6s} {'>1e-3':>6s} {'mean rel':>9s} {'worst':>8s} "
-          f"{'better>1e-4':>11s}")
+          f"{'better>1e-4':>11s} {'p99/def':>7s} {'QP p99':>6s} {'QP p99.9':>8s}")
     for v in names:
         cpu = np.concatenate([r.cpu_ms for _, r in runs[v]])
         meds = [np.median(r.cpu_ms) for _, r in runs[v]]
@@ -134,9 +138,12 @@ def main() -> None:
         rel = np.concatenate([(r.cost - b.cost) / (1.0 + np.abs(b.cost))
                               for (_, r), (_, b) in zip(runs[v], base, strict=True)])
         qps = np.concatenate([r.qps for _, r in runs[v]])
+        p99_ratio = np.median([p / np.percentile(b.cpu_ms, 99)
+                               for p, (_, b) in zip(p99s, base, strict=True)])
         print(f"{v:24s} {np.median(cpu):7.2f} {max(meds):9.2f} {max(p99s):9.2f} "
               f"{qps.mean():5.2f}  {np.mean(rel > 1e-4):6.1%} {np.mean(rel > 1e-3):6.1%} "
-              f"{rel.mean():9.1e} {rel.max():8.1e} {np.mean(rel < -1e-4):11.1%}", flush=True)
+              f"{rel.mean():9.1e} {rel.max():8.1e} {np.mean(rel < -1e-4):11.1%} {p99_ratio:7.2f} "
+              f"{np.percentile(qps, 99):6.1f} {np.percentile(qps, 99.9):8.1f}", flush=True)
 
 
 if __name__ == "__main__":
