@@ -76,6 +76,11 @@ def variants(refine_evals: int, workers: int) -> dict[str, tuple[str, HumanFitOp
                 workers=workers, fit_speed_limit=True))),
         "road": ("+ road bound, v_d = v_L", replace(
             base, replay=ReplayOptions(speed_bound="road"))),
+        "road-issue5": ("+ road bound, d_s 5 m, tau p5", replace(
+            base, ds_estimator="table-i", tau_estimator="percentile",
+            replay=ReplayOptions(speed_bound="road"))),
+        "road-drop-active": ("+ road bound, drop constr. windows", replace(
+            base, constraint_windows="drop-active", replay=ReplayOptions(speed_bound="road"))),
         "trajectory-road": ("--method trajectory, road, v_d", replace(
             base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
             trajectory=TrajectoryFitOptions(workers=workers, fit_desired_speed=True))),
@@ -86,6 +91,20 @@ def variants(refine_evals: int, workers: int) -> dict[str, tuple[str, HumanFitOp
         "trajectory-road-vl": ("--method trajectory, road", replace(
             base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
             trajectory=TrajectoryFitOptions(workers=workers))),
+        "trajectory-road-all": ("traj., road, 48 ev. whole", replace(
+            base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
+            trajectory=TrajectoryFitOptions(workers=workers, max_steps=None, max_events=48))),
+        "trajectory-road-headway": ("traj., road, 48 whole, tau d_s", replace(
+            base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
+            trajectory=TrajectoryFitOptions(workers=workers, max_steps=None, max_events=48,
+                                            max_nfev=5, free_weights=()))),
+        "trajectory-road-rd": ("traj., road, 48 whole, w_rd t d", replace(
+            base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
+            trajectory=TrajectoryFitOptions(workers=workers, max_steps=None, max_events=48,
+                                            max_nfev=6, free_weights=("relative_distance",)))),
+        "trajectory-road-mixed": ("traj., road, + 1 s x speed", replace(
+            base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
+            trajectory=TrajectoryFitOptions(workers=workers, speed_weight_s=1.0))),
         "trajectory-mixed": ("--method trajectory, + 1 s x speed", replace(
             base, method="trajectory", trajectory=TrajectoryFitOptions(
                 workers=workers, speed_weight_s=1.0))),

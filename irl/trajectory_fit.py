@@ -15,12 +15,13 @@ max-entropy fit.
 
 Normalisation (the QP's minimiser does not change when every weight is scaled): w_a is kept at
 its start (the max-entropy fit's, which sets the scale the AV's social term sees) and the
-other three weights are fitted as log w_j; theta = (log w_ds, log w_rs, log w_rd, log tau_H,
-d_s), with ``fit_speed_limit`` the log of a factor on each event's speed bound (in the paper's
-structure the bound is also the desired speed: the leader's maximum v_L times the factor), and
-with ``fit_desired_speed`` the log of the desired speed's ratio to each event's v_L (f_ds's
-speed apart from the bound; ``irl.replay.ReplayOptions``, whose ``speeds`` give each event's
-bound and desired speed at the start). Every column of the Jacobian is exact: the desired
+other three weights (or those of ``free_weights``; the rest keep the start's) are fitted as
+log w_j; theta = (log w_ds, log w_rs, log w_rd, log tau_H, d_s), with ``fit_speed_limit``
+the log of a factor on each event's speed bound (in the paper's structure the bound is also
+the desired speed: the leader's maximum v_L times the factor), and with
+``fit_desired_speed`` the log of the desired speed's ratio to each event's v_L (f_ds's speed
+apart from the bound; ``irl.replay.ReplayOptions``, whose ``speeds`` give each event's bound
+and desired speed at the start). Every column of the Jacobian is exact: the desired
 speed's through ``irl.sensitivity``'s ``desired_speed_mps`` tangent.
 
 Cost control: ``max_steps`` steps of each event (from its recorded start), ``max_events``
@@ -47,6 +48,8 @@ from .sensitivity import ReplaySensitivity, replay_sensitivity
 
 SCALE_BOUNDS = (0.8, 3.0)     # the factor on the speed bound when it is fitted
 DESIRED_SCALE_BOUNDS = (0.5, 3.0)     # the desired speed's ratio to v_L when it is fitted
+# The weights the fit may move (w_a is the scale and never moves; ``free_weights``).
+FITTED_WEIGHTS: tuple[str, ...] = ("desired_speed", "relative_speed", "relative_distance")
 PARAM_NAMES = ("log_w_desired_speed", "log_w_relative_speed", "log_w_relative_distance",
                "log_tau_h_s", "ds_m", "log_speed_limit_scale", "log_desired_speed_scale")
 
@@ -54,7 +57,10 @@ PARAM_NAMES = ("log_w_desired_speed", "log_w_relative_speed", "log_w_relative_di
 @dataclass(frozen=True)
 class TrajectoryFitOptions:
     """Scope and budget of the trajectory fit (module docstring). ``max_nfev``: residual
-    evaluations of least_squares (each one replay of every chosen event with tangents)."""
+    evaluations of least_squares (each one replay of every chosen event with tangents).
+    ``free_weights``: the weights it moves (a subset of ``FITTED_WEIGHTS``; the others keep
+    the max-entropy fit's values; empty: the weights are fixed and only tau_H, d_s and the
+    speeds asked for are fitted)."""
 
     max_steps: int | None = 300
     max_events: int | None = None
@@ -65,8 +71,13 @@ class TrajectoryFitOptions:
     fit_ds: bool = True
     fit_speed_limit: bool = False
     fit_desired_speed: bool = False
+    free_weights: tuple[str, ...] = FITTED_WEIGHTS
 
     def __post_init__(self) -> None:
+        unknown = [w for w in self.free_weights if w not in FITTED_WEIGHTS]
+        if unknown or len(set(self.free_weights)) != len(self.free_weights):
+            raise ValueError("TrajectoryFitOptions.free_weights must be distinct names of "
+                             f"{', '.join(FITTED_WEIGHTS)}, got {self.free_weights!r}")
         for name in ("max_nfev", "workers"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
@@ -86,7 +97,9 @@ class TrajectoryFitOptions:
                 "max_nfev": self.max_nfev, "workers": self.workers,
                 "speed_weight_s": self.speed_weight_s, "fit_tau_h": self.fit_tau_h,
                 "fit_ds": self.fit_ds, "fit_speed_limit": self.fit_speed_limit,
-                **({"fit_desired_speed": True} if self.fit_desired_speed else {})}
+                **({"fit_desired_speed": True} if self.fit_desired_speed else {}),
+                **({} if self.free_weights == FITTED_WEIGHTS else
+                   {"free_weights": list(self.free_weights)})}
 
 
 @dataclass(frozen=True)
@@ -239,11 +252,12 @@ def fit_trajectory(events: Sequence[EventSamples], weights: HumanWeights, tau_h_
                    ds_m: float, *, speed_limit_scale: float = 1.0,
                    options: TrajectoryFitOptions | None = None,
                    replay: ReplayOptions | None = None) -> TrajectoryFitResult:
-    """Fit log w_ds, log w_rs, log w_rd, log tau_H, d_s (and the bound's factor, the desired
-    speed's ratio to v_L) on the replay error of ``events`` (the training events) from a
-    start, usually the max-entropy fit (module docstring), replayed with the speeds of
-    ``replay`` (default ``ReplayOptions()``; its desired speed ratio, or 1, starts the fitted
-    one). Never returns a model worse than the start on the training events."""
+    """Fit log w_ds, log w_rs, log w_rd (those of ``options.free_weights``), log tau_H, d_s
+    (and the bound's factor, the desired speed's ratio to v_L) on the replay error of
+    ``events`` (the training events) from a start, usually the max-entropy fit (module
+    docstring), replayed with the speeds of ``replay`` (default ``ReplayOptions()``; its
+    desired speed ratio, or 1, starts the fitted one). Never returns a model worse than the
+    start on the training events."""
     options = options if options is not None else TrajectoryFitOptions()
     replay = replay if replay is not None else ReplayOptions()
     if not events:
@@ -261,8 +275,11 @@ def fit_trajectory(events: Sequence[EventSamples], weights: HumanWeights, tau_h_
     d_start = 1.0 if replay.desired_speed_scale is None else replay.desired_speed_scale
     x0 = np.clip(np.r_[np.log(w0[1:]), math.log(tau_h_s), ds_m, math.log(speed_limit_scale),
                        math.log(d_start)], lo + 1e-9, hi - 1e-9)
-    free = np.array([True, True, True, options.fit_tau_h, options.fit_ds,
-                     options.fit_speed_limit, options.fit_desired_speed])
+    free = np.array([*(w in options.free_weights for w in FITTED_WEIGHTS), options.fit_tau_h,
+                     options.fit_ds, options.fit_speed_limit, options.fit_desired_speed])
+    if not free.any():
+        raise ValueError("the trajectory fit has nothing to fit: no free weight, tau_H, d_s "
+                         "or speed")
     problem = _Problem(chosen, w_a, x0, free, options, replay)
     try:
         r0, _, _ = problem.evaluate(x0[free])
