@@ -18,7 +18,9 @@ the IDM's applied acceleration|:
    better on this run than it does (up to the fit's local optimum): it is the floor of the
    model family, not a belief the AV could hold without observing HV0;
 4. ``--adapt, in the loop``: the AV's prediction with online IRL, as ``socialav mismatch``
-   runs it (``pipeline.mismatch.mismatch_study``, not stored; its belief-only run beside it).
+   runs it (``pipeline.mismatch.mismatch_study``, not stored; its belief-only run beside it);
+5. ``--adapt's last belief, replayed``: the belief that run ended with, held fixed and scored
+   as 2 on the first run's states (how far the online estimate is from the oracle's).
 """
 
 from __future__ import annotations
@@ -102,6 +104,15 @@ def main() -> None:
     for row in study.rows:
         print(f"4. mismatch study, {row.av_plans_with:13s} median {row.prediction_error_mps2:6.3f}"
               f"   (the pipeline's run at pi/4)")
+    for _, run in study.adaptive_runs:
+        last = run.beliefs[-1]
+        h = last.human
+        params = HumanParams(weights=h.weights, tau_h_s=h.tau_h_s, standstill_gap_m=h.ds_m,
+                             speed_limit_mps=vmax)
+        print(f"5. --adapt's last belief      {stats(replayed(tr, params, model))}   "
+              f"({len(run.beliefs) - 1} refits, the last at {last.t_s:.0f} s: w_ds "
+              f"{h.weights.desired_speed:.4g}, w_rs {h.weights.relative_speed:.4g}, w_rd "
+              f"{h.weights.relative_distance:.4g}, tau_H {h.tau_h_s:.3f} s, d_s {h.ds_m:.2f} m)")
 
 if __name__ == "__main__":
     main()
