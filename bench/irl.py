@@ -8,7 +8,8 @@ per driver, are the event folds). Then the per-driver study on all 120 pairs (ea
 on its event's first half, scored on the second: ``irl.per_driver_report``; ``--per-driver-steps``
 and ``--per-driver-evals`` cap its fits, ``--no-per-driver`` skips it), the timings of the
 targets (pure fit on 100 pairs, trajectory stage, ``validate`` on 20 pairs), and recovery from
-closed-loop ``HumanPlanner`` demonstrations (``--recovery``).
+closed-loop ``HumanPlanner`` demonstrations (``--recovery``). ``--closing-speed`` prints how fast
+the max-entropy road-bound fit closes a gap far above its desired one, w_rd scaled.
 
 Run: ``.venv/bin/python bench/irl.py [--cv 5] [--cv-variants default,issue5] [--workers 2]
 [--refine-evals 40] [--per-driver-steps 300] [--recovery]``. The pairs are read from
@@ -26,14 +27,20 @@ from pathlib import Path
 import numpy as np
 from socialav.controllers.params import HumanWeights
 from socialav.irl.demos import EventSamples
-from socialav.irl.human_model import HumanFitOptions, cross_validate, fit_human, validate_human
+from socialav.irl.human_model import (
+    HumanFit,
+    HumanFitOptions,
+    cross_validate,
+    fit_human,
+    validate_human,
+)
 from socialav.irl.one_step_fit import OneStepFitOptions
 from socialav.irl.per_driver import PerDriverOptions
 from socialav.irl.per_driver_report import PerDriverReport, per_driver_study
 from socialav.irl.refine import RefineOptions
 from socialav.irl.synthetic import closed_loop_demonstrations
 from socialav.irl.trajectory_fit import TrajectoryFitOptions
-from socialav.irl.validate import ReplayOptions, ValidationReport, calibrate_idm
+from socialav.irl.validate import ReplayOptions, ValidationReport, calibrate_idm, replay_human
 from socialav.pipeline.engine import LocalEngine
 from socialav.pipeline.fits import fit_irl, load_chosen_events
 from socialav.pipeline.ingest import ingest
@@ -79,7 +86,7 @@ def variants(refine_evals: int, workers: int) -> dict[str, tuple[str, HumanFitOp
         "road-issue5": ("+ road bound, d_s 5 m, tau p5", replace(
             base, ds_estimator="table-i", tau_estimator="percentile",
             replay=ReplayOptions(speed_bound="road"))),
-        "road-drop-active": ("+ road bound, drop constr. windows", replace(
+        "road-drop-active": ("+ road, drop constraint windows", replace(
             base, constraint_windows="drop-active", replay=ReplayOptions(speed_bound="road"))),
         "trajectory-road": ("--method trajectory, road, v_d", replace(
             base, method="trajectory", replay=ReplayOptions(speed_bound="road"),
@@ -192,6 +199,8 @@ def real_data(args: argparse.Namespace) -> None:
                      if fit.stage else "")
                   + f"; test {rep.pooled_irl.spacing_rmse_m:.3f} m, ratio {rep.ratio:.3f}",
                   flush=True)
+        if args.closing_speed:
+            closing_speed(fits["road"] if "road" in fits else fit_human(train, table["road"][1]))
         for key in [v for v in args.cv_variants.split(",") if v] if args.cv else []:
             label, opts = table[key]
             t0 = time.perf_counter()
@@ -219,6 +228,29 @@ def real_data(args: argparse.Namespace) -> None:
         if not args.no_per_driver:
             per_driver(events, [drivers[e.event_id] for e in events], args, executor)
         timings(db, args)
+
+
+def closing_speed(fit: HumanFit, lead_mps: float = 10.0, gap_m: float = 50.0) -> None:
+    """How fast the fitted human closes a gap far above its desired one (issue 28's limit):
+    behind a leader at a constant ``lead_mps``, starting ``gap_m`` back at the leader's speed,
+    with w_rd scaled. Under f_rd's |.| the QP's closing speed follows w_rd / w_rs, whatever
+    the gap error."""
+    n = 600
+    event = EventSamples(event_id=0, t_s=np.arange(n) * 0.1, gap_m=np.full(n, gap_m),
+                         speed_mps=np.full(n, lead_mps), accel_mps2=np.zeros(n),
+                         lead_speed_mps=np.full(n, lead_mps),
+                         speed_limit_mps=np.full(n, lead_mps))
+    w = fit.weights
+    print(f"\nclosing a gap: leader at {lead_mps} m/s, follower {gap_m} m back at its speed, "
+          f"desired gap {fit.ds_m + fit.tau_h_s * lead_mps:.1f} m (the max-ent road fit, "
+          "w_rd scaled)")
+    for factor in (1.0, 2.0, 4.0, 8.0):
+        scaled = replace(w, relative_distance=w.relative_distance * factor)
+        r = replay_human(event, scaled, fit.tau_h_s, standstill_gap_m=fit.ds_m,
+                         options=fit.replay)
+        print(f"  w_rd x {factor:g} (w_rd / w_rs {scaled.relative_distance / w.relative_speed:.3f}"
+              f"): closing speed at 10 s {r.speed_mps[100] - lead_mps:.2f} m/s; gap "
+              f"{r.gap_m[100]:.1f} m at 10 s, {r.gap_m[300]:.1f} m at 30 s")
 
 
 PER_DRIVER_LABELS = {"pooled": "pooled human", "alone": "per-driver human",
@@ -309,6 +341,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--refine-evals", type=int, default=RefineOptions().max_evaluations)
     parser.add_argument("--recovery", action="store_true")
+    parser.add_argument("--closing-speed", action="store_true",
+                        help="how fast the max-ent road fit closes a far gap, w_rd scaled")
     parser.add_argument("--no-per-driver", action="store_true")
     parser.add_argument("--per-driver-steps", type=int, default=PerDriverOptions().fit_steps)
     parser.add_argument("--per-driver-evals", type=int, default=PerDriverOptions().max_nfev)
