@@ -184,10 +184,17 @@ def test_ctrl_c_during_a_duckdb_query_exits_130(db: Path) -> None:
                              "from socialav.pipeline.cli import main; main()", "fit-irl",
                              "--db", str(db), "--events", slow],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # imports (about 2 s), then the query
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=30)
+    try:
+        time.sleep(6.0)  # imports (about 2 s), then the query
+        assert proc.poll() is None, proc.communicate()
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        # a query that outlived the signal would run its 10^12 rows for minutes beside the
+        # rest of the suite (seen once, on a CI run of 28 minutes under load)
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
     assert proc.returncode == 130, err
     one_line(err, "interrupted")
 
