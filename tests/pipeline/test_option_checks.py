@@ -177,13 +177,21 @@ def test_a_read_only_folder_is_found_before_the_work(db: Path, tmp_path: Path) -
         folder.chmod(0o755)
 
 
+def _sigint_as_in_a_terminal() -> None:
+    """The child's SIGINT at its default action, as under a terminal: a test run started in
+    the background by a non-interactive shell ignores SIGINT (SigIgn 0x6: SIGINT and SIGQUIT),
+    Python keeps an ignored SIGINT ignored, and the child would inherit that."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_ctrl_c_during_a_duckdb_query_exits_130(db: Path) -> None:
     slow = ("(SELECT sum(a.k * b.k * c.k) FROM event_samples a, event_samples b, "
             "event_samples c) > 0")  # 10^12 rows: minutes
     proc = subprocess.Popen([sys.executable, "-c",
                              "from socialav.pipeline.cli import main; main()", "fit-irl",
                              "--db", str(db), "--events", slow],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_as_in_a_terminal)
     try:
         time.sleep(6.0)  # imports (about 2 s), then the query
         assert proc.poll() is None, proc.communicate()
@@ -191,7 +199,7 @@ def test_ctrl_c_during_a_duckdb_query_exits_130(db: Path) -> None:
         _, err = proc.communicate(timeout=30)
     finally:
         # a query that outlived the signal would run its 10^12 rows for minutes beside the
-        # rest of the suite (seen once, on a CI run of 28 minutes under load)
+        # rest of the suite
         if proc.poll() is None:
             proc.kill()
             proc.communicate()
