@@ -112,11 +112,11 @@ def random_profile(rng: np.random.Generator, seconds: float, *, max_speed_mps: f
     return profile
 
 
-def i80_leaders(folder: Path, limit: int) -> list[tuple[str, np.ndarray]]:
-    """The leader speeds (m/s at 0.1 s) of the first ``limit`` test-split pairs in the
+def i80_leaders(folder: Path, limit: int, split: str = "test") -> list[tuple[str, np.ndarray]]:
+    """The leader speeds (m/s at 0.1 s) of the first ``limit`` pairs of ``split`` in the
     manifest's order, named ``i80:f<follower>-l<leader>``."""
     out = ngsim_pairs.load(folder)
-    test = out.events[out.events["split"] == "test"].head(limit)
+    test = out.events[out.events["split"] == split].head(limit)
     leaders = []
     for event, follower, leader in test[["event", "follower_id", "leader_id"]].itertuples(
             index=False):

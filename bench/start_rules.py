@@ -35,11 +35,10 @@ import numpy as np
 from socialav.controllers import HumanModel, HumanPlanner, IDMParams, StackelbergController
 from socialav.controllers.bilevel import StackelbergSettings
 from socialav.controllers.loop import preview, simulate
-from socialav.pipeline.adapters import ngsim_pairs
 from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from profiles import NGSIM, PHI, oscillating_stop_go, random_profile  # noqa: E402
+from profiles import NGSIM, PHI, i80_leaders, oscillating_stop_go, random_profile  # noqa: E402
 from socialav.pipeline.scenarios import commute_profile  # noqa: E402
 
 BASE = StackelbergSettings()
@@ -57,15 +56,7 @@ def leaders(split: str, limit: int) -> list[tuple[str, np.ndarray]]:
     if not NGSIM.is_dir():
         print(f"I-80 leaders skipped: no folder {NGSIM}", file=sys.stderr)
         return []
-    out = ngsim_pairs.load(NGSIM)
-    chosen = out.events[out.events["split"] == split].head(limit)
-    result = []
-    for event, follower, leader in chosen[["event", "follower_id", "leader_id"]].itertuples(
-            index=False):
-        rows = out.samples[out.samples["event"] == event].sort_values("k")
-        result.append((f"i80:f{follower}-l{leader}",
-                       rows["lead_speed_mps"].to_numpy(dtype=float)))
-    return result
+    return i80_leaders(NGSIM, limit, split)
 
 
 def profile_set(name: str, steps: int) -> list[tuple[str, np.ndarray]]:

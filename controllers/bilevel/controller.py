@@ -162,7 +162,6 @@ class StackelbergController:
         self.costs = BilevelCost(self.svo, self.avqp, self.human_params.desired_speed,
                                  factor=solver == "cvxpy", cache_size=settings.hessian_cache)
         self.stats = ControllerStats()
-        self.believed_ds_m = float(standstill_gap_m)
         self.believed_params = self.human_params
         self._build_human_side(self.human_params)
         self.schedule = StartSchedule(settings)
@@ -193,6 +192,11 @@ class StackelbergController:
             self.stats.speed_relaxations += speeds
 
     from_human = staticmethod(from_human)
+
+    @property
+    def believed_ds_m(self) -> float:
+        """The d_s the controller was built with (a relaxed one is ``human_model.ds_m``)."""
+        return self.believed_params.standstill_gap_m
 
     @property
     def human_model(self) -> HumanModel:
